@@ -1,0 +1,24 @@
+"""Execute notebooks/01_monotonic_improvement.ipynb headless: every claimed check asserts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import nbformat
+from nbclient import NotebookClient
+
+NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "01_monotonic_improvement.ipynb"
+
+
+def test_notebook_01_executes_with_figures_and_proofs() -> None:
+    nb = nbformat.read(NOTEBOOK, as_version=4)
+    NotebookClient(
+        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK.parent)}}
+    ).execute()  # raises CellExecutionError if any check fails
+    outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+    assert not [o for o in outputs if o.output_type == "error"]
+    n_png = sum("image/png" in o.get("data", {}) for o in outputs)
+    assert n_png >= 3, f"expected at least 3 figures, got {n_png}"
+    markdown = "".join(o["data"]["text/markdown"] for o in outputs if "text/markdown" in o.get("data", {}))
+    for part in ("1(a)", "1(b)", "1(c)"):
+        assert f"Problem {part}" in markdown, f"the proofs output lacks Problem {part}"
