@@ -1,0 +1,15 @@
+"""hw4lib: DDPG and TD3 on MuJoCo Hopper for Homework 4, from training to the submitted PDF.
+
+Public API::
+
+    from hw4lib import DDPGConfig, TD3Config, TrainConfig, train, resume, load_agent, load_run
+"""
+
+from .agents import DDPG, TD3, make_agent
+from .config import DDPGConfig, TD3Config, TrainConfig
+from .runs import Run, load_agent, load_run
+from .training import evaluate, resume, train
+
+__all__ = ["DDPG", "TD3", "DDPGConfig", "TD3Config", "TrainConfig", "Run", "evaluate", "load_agent",
+           "load_run", "make_agent", "resume", "train"]
+__version__ = "0.1.0"

@@ -1,0 +1,163 @@
+"""DDPG (handout Algorithm 1) and TD3 (Algorithm 2) as one update path.
+
+``DDPG.update`` is the whole algorithm step: regression target (Eq. 4), critic
+step, actor step, soft target update. ``TD3`` overrides only the three things
+Algorithm 2 changes:
+
+* target policy smoothing: ``target_action`` adds clipped noise;
+* double-Q: two critics, ``target_q`` takes the minimum of the two targets (Eq. 5);
+* delayed actor update: ``actor_update_due`` is true when t mod n = 0.
+
+The agent never touches files, envs or progress bars; ``train`` owns those.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .buffer import Batch
+from .config import DDPGConfig, TD3Config
+from .envs import ActionScaler, EnvSpec
+from .networks import Actor, Critic, frozen_copy, soft_update
+
+
+class DDPG:
+    """Algorithm 1. Acts and updates; holds θ, θ_tar, φ, φ_tar and their optimizers."""
+
+    num_critics = 1
+
+    def __init__(self, spec: EnvSpec, config: DDPGConfig, seed: int = 0):
+        self.spec = spec
+        self.config = config
+        self.scaler = ActionScaler(spec.action_low, spec.action_high)
+        with torch.random.fork_rng(devices=[]):  # seed the init without touching the global RNG
+            torch.manual_seed(seed)
+            self.actor = Actor(spec.obs_dim, spec.act_dim, config.hidden_sizes)
+            self.critic = Critic(spec.obs_dim, spec.act_dim, config.hidden_sizes, self.num_critics)
+        self.actor_target = frozen_copy(self.actor)     # θ_tar = θ at initialisation
+        self.critic_target = frozen_copy(self.critic)   # φ_tar = φ
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)     # λ
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)  # η
+        self.rng = np.random.default_rng(seed)                       # exploration noise N(0, σ²I)
+        self.generator = torch.Generator().manual_seed(seed + 1)     # target smoothing noise (TD3)
+        self.updates = 0                                             # critic updates so far: t in "t mod n"
+
+    # ---- acting ---------------------------------------------------------
+    def act_unit(self, obs: np.ndarray, explore: bool) -> np.ndarray:
+        """a = Π_A(μ(s) + N(0, σ² I)) in the unit box; no noise when ``explore`` is False."""
+        use_target = explore and self.config.behavior_actor == "target"  # handout: μ(s_t; θ_tar)
+        actor = self.actor_target if use_target else self.actor
+        with torch.no_grad():
+            action = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+        if explore:
+            action = action + self.rng.normal(0.0, self.config.exploration_noise, size=action.shape)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def act(self, obs: np.ndarray, explore: bool = False) -> np.ndarray:
+        """Action in the env's bounds; deterministic μ(s; θ) unless ``explore``."""
+        return self.scaler.to_env(self.act_unit(obs, explore))
+
+    def q_values(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """One estimate per online critic, shape (K,) for one pair or (K, B) for a batch."""
+        with torch.no_grad():
+            q = self.critic(torch.as_tensor(obs, dtype=torch.float32).reshape(-1, self.spec.obs_dim),
+                            torch.as_tensor(self.scaler.to_unit(action)).reshape(-1, self.spec.act_dim))
+        return q.numpy()[:, 0] if np.ndim(obs) == 1 else q.numpy()
+
+    # ---- the three places TD3 differs -----------------------------------
+    def target_action(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """a'_j = μ(s'_j; θ_tar)."""
+        return self.actor_target(next_obs)
+
+    def target_q(self, next_obs: torch.Tensor, next_action: torch.Tensor) -> torch.Tensor:
+        """Q(s'_j, a'_j; φ_tar), shape (M,)."""
+        return self.critic_target(next_obs, next_action)[0]
+
+    def actor_update_due(self) -> bool:
+        return True
+
+    # ---- losses: (loss, info) -------------------------------------------
+    def td_target(self, batch: Batch) -> torch.Tensor:
+        """y_j = r_j if s'_j is terminal, else r_j + γ Q_target (Eq. 4 / Eq. 5)."""
+        with torch.no_grad():
+            next_action = self.target_action(batch.next_obs)
+            target_q = self.target_q(batch.next_obs, next_action)
+            y = batch.reward + self.config.gamma * (1.0 - batch.terminated) * target_q
+        # critical: every term is (M,); a (M, 1) against (M,) would broadcast to an M x M target
+        assert y.shape == batch.reward.shape == target_q.shape, (y.shape, target_q.shape)
+        return y
+
+    def critic_loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Σ_ℓ (1/M) Σ_j (Q(s_j, a_j; φ_ℓ) - y_j)²; each critic's gradient is its own MSE's."""
+        y = self.td_target(batch)
+        q = self.critic(batch.obs, batch.action)  # (K, M)
+        assert q.shape == (self.num_critics, y.shape[0]), q.shape
+        loss = (q - y).pow(2).mean(dim=1).sum()
+        return loss, {"critic_loss": loss.detach(), "q": q.detach().mean()}
+
+    def actor_loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """-(1/M) Σ_j Q(s_j, μ(s_j; θ); φ1): gradient ascent on Q through the first critic (Eq. 6)."""
+        q1 = self.critic(batch.obs, self.actor(batch.obs), critics=slice(0, 1))[0]
+        loss = -q1.mean()
+        return loss, {"actor_loss": loss.detach()}
+
+    # ---- one step of the algorithm --------------------------------------
+    def update(self, batch: Batch) -> dict[str, float]:
+        """Critic step, then (when due) actor step and soft target updates."""
+        critic_loss, info = self.critic_loss(batch)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_opt.step()
+        self.updates += 1
+
+        if self.actor_update_due():
+            actor_loss, actor_info = self.actor_loss(batch)
+            self.actor_opt.zero_grad(set_to_none=True)
+            # gradient only into θ: the critics' .grad stay untouched by the actor step
+            actor_loss.backward(inputs=list(self.actor.parameters()))
+            self.actor_opt.step()
+            soft_update(self.critic_target.parameters(), self.critic.parameters(), self.config.tau)
+            soft_update(self.actor_target.parameters(), self.actor.parameters(), self.config.tau)
+            info.update(actor_info)
+        return {k: float(v) for k, v in info.items()}
+
+    # ---- checkpoints ----------------------------------------------------
+    def state_dict(self) -> dict:
+        return {"actor": self.actor.state_dict(), "actor_target": self.actor_target.state_dict(),
+                "critic": self.critic.state_dict(), "critic_target": self.critic_target.state_dict(),
+                "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+                "updates": self.updates, "rng": self.rng.bit_generator.state,
+                "generator": self.generator.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("actor", "actor_target", "critic", "critic_target", "actor_opt", "critic_opt"):
+            getattr(self, name).load_state_dict(state[name])
+        self.updates = state["updates"]
+        self.rng.bit_generator.state = state["rng"]
+        self.generator.set_state(state["generator"])
+
+
+class TD3(DDPG):
+    """Algorithm 2: DDPG with twin critics, target policy smoothing and delayed actor updates."""
+
+    num_critics = 2
+    config: TD3Config
+
+    def target_action(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """a'_j = Π_A(μ(s'_j; θ_tar) + ε_j), ε_j ~ Π_[-c, c](N(0, σ'² I))."""
+        mu = self.actor_target(next_obs)
+        noise = torch.randn(mu.shape, generator=self.generator) * self.config.target_noise
+        return (mu + noise.clamp(-self.config.noise_clip, self.config.noise_clip)).clamp(-1.0, 1.0)
+
+    def target_q(self, next_obs: torch.Tensor, next_action: torch.Tensor) -> torch.Tensor:
+        """min_ℓ Q(s'_j, a'_j; φ_tar,ℓ) (Eq. 5)."""
+        return self.critic_target(next_obs, next_action).min(dim=0).values
+
+    def actor_update_due(self) -> bool:
+        return self.updates % self.config.policy_delay == 0  # t mod n = 0
+
+
+def make_agent(spec: EnvSpec, config: DDPGConfig, seed: int = 0) -> DDPG:
+    """TD3 for a ``TD3Config``, DDPG for a plain ``DDPGConfig``."""
+    return (TD3 if isinstance(config, TD3Config) else DDPG)(spec, config, seed)

@@ -1,0 +1,165 @@
+"""Command line: python -m hw4lib {train, resume, evaluate, render} ...
+
+Every config field has a flag named after it with dashes (``batch_size`` ->
+``--batch-size``); ``--help`` on each command lists them with their defaults.
+Bad input gets one line on stderr and exit status 2, with nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import typing
+from pathlib import Path
+
+from .config import AGENT_CONFIGS, DDPGConfig, TD3Config, TrainConfig, field_help
+
+EXIT_USAGE = 2
+FLAG_ALIASES = {"env_id": ("--env",)}
+
+
+def _flag_type(cls: type, name: str):
+    hint = typing.get_type_hints(cls)[name]
+    origin = typing.get_origin(hint)
+    if origin is typing.Literal:
+        return str, {"choices": list(typing.get_args(hint))}
+    if origin is tuple:
+        return int, {"nargs": "+"}
+    return hint, {}
+
+
+def _add_config_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()) -> None:
+    group = parser.add_argument_group(cls.__name__, cls.__doc__)
+    for name, (default, help_text) in field_help(cls).items():
+        if name in skip:
+            continue
+        kind, extra = _flag_type(cls, name)
+        shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
+        flags = ["--" + name.replace("_", "-"), *FLAG_ALIASES.get(name, ())]
+        group.add_argument(*flags, dest=name, type=kind, default=None,
+                           help=f"{help_text} (default: {shown})", **extra)
+
+
+def _overrides(args: argparse.Namespace, cls: type) -> dict:
+    return {name: getattr(args, name) for name in field_help(cls)
+            if getattr(args, name, None) is not None}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m hw4lib", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("train", help="train DDPG or TD3 into a run folder",
+                       description="Train DDPG (handout Algorithm 1) or TD3 (Algorithm 2) into a new run folder. "
+                                   "Agent flags default to the algorithm's config defaults.")
+    p.add_argument("--algo", choices=list(AGENT_CONFIGS), default="td3", help="algorithm (default: td3)")
+    p.add_argument("--run-dir", type=Path, default=None,
+                   help="run folder to create (default: runs/<algo>-<env>-seed<seed>)")
+    p.add_argument("--overwrite", action="store_true", help="replace the run already in --run-dir")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_config_flags(p, TrainConfig)
+    _add_config_flags(p, TD3Config)  # TD3Config holds every DDPGConfig field too
+
+    p = sub.add_parser("resume", help="continue a stopped run to its total steps",
+                       description="Continue a stopped run from its last checkpoint; the result is identical "
+                                   "to a run that was never stopped.")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("evaluate", help="deterministic returns of a trained run",
+                       description="Roll out μ(s; θ) without exploration noise and print mean ± std return.")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--episodes", type=int, default=10, help="episodes to run (default: 10)")
+    p.add_argument("--seed", type=int, default=12345, help="seed of the first episode's start state (default: 12345)")
+
+    p = sub.add_parser("render", help="write an mp4 and a filmstrip PNG of a trained run",
+                       description="Roll out a trained agent offscreen (EGL or OSMesa) and write an h264 mp4 "
+                                   "plus a filmstrip PNG beside it.")
+    p.add_argument("run_dir", type=Path)
+    p.add_argument("--out", type=Path, default=Path("hopper.mp4"), help="mp4 path (default: hopper.mp4)")
+    p.add_argument("--episodes", type=int, default=1, help="episodes to record (default: 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
+    p.add_argument("--width", type=int, default=480, help="frame width in pixels (default: 480)")
+    p.add_argument("--height", type=int, default=480, help="frame height in pixels (default: 480)")
+    p.add_argument("--fps", type=int, default=50, help="video frames per second (default: 50)")
+    p.add_argument("--backend", choices=["egl", "osmesa"], default=None,
+                   help="OpenGL backend (default: MUJOCO_GL if set, else EGL, then OSMesa)")
+    p.add_argument("--quality", action="store_true", help="shadows and reflections on (about 4x slower)")
+    return parser
+
+
+def _train(args: argparse.Namespace) -> None:
+    from .training import train
+
+    cls = AGENT_CONFIGS[args.algo]
+    agent_overrides = _overrides(args, cls)
+    td3_only = sorted(set(_overrides(args, TD3Config)) - set(agent_overrides))
+    if td3_only:
+        raise ValueError(f"--{td3_only[0].replace('_', '-')} is a TD3 setting; it does not apply to --algo {args.algo}")
+    agent_config: DDPGConfig = cls(**agent_overrides)
+    train_config = TrainConfig(**_overrides(args, TrainConfig))
+    run_dir = args.run_dir or Path("runs") / f"{args.algo}-{train_config.env_id.replace(':', '_')}-seed{train_config.seed}"
+    run = train(agent_config, train_config, run_dir, overwrite=args.overwrite, progress=not args.no_progress)
+    _print_summary(run)
+
+
+def _print_summary(run) -> None:
+    ev = run.evaluations
+    if len(ev["step"]):
+        print(f"{run.run_dir}: {run.metadata.get('step')} steps in {run.metadata.get('wall_time', 0):.0f} s "
+              f"({run.metadata.get('steps_per_second')} steps/s); final evaluation "
+              f"{ev['mean_return'][-1]:.1f} ± {ev['std_return'][-1]:.1f} at step {int(ev['step'][-1])}")
+
+
+def _evaluate(args: argparse.Namespace) -> None:
+    import numpy as np
+
+    from .envs import make_env
+    from .runs import load_agent, read_train_config
+    from .training import evaluate
+
+    if args.episodes <= 0:
+        raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
+    agent = load_agent(args.run_dir)
+    env = make_env(read_train_config(args.run_dir).env_id)
+    try:
+        returns = evaluate(agent, env, [args.seed + i for i in range(args.episodes)])
+    finally:
+        env.close()
+    print(f"{args.run_dir}: deterministic return over {args.episodes} episodes: "
+          f"{np.mean(returns):.1f} ± {np.std(returns):.1f} (min {np.min(returns):.1f}, max {np.max(returns):.1f})")
+
+
+def _render(args: argparse.Namespace) -> None:
+    for name in ("episodes", "width", "height", "fps"):
+        if getattr(args, name) <= 0:
+            raise ValueError(f"--{name} must be a positive integer, got {getattr(args, name)}")
+    from .render import render_run  # chooses the GL backend before MuJoCo is imported
+
+    results = render_run(args.run_dir, args.out, episodes=args.episodes, seed=args.seed, width=args.width,
+                         height=args.height, fps=args.fps, backend=args.backend, quality=args.quality)
+    for r in results:
+        print(", ".join(f"{k} {v:.1f}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items()))
+
+
+def _resume(args: argparse.Namespace) -> None:
+    from .training import resume
+
+    _print_summary(resume(args.run_dir, progress=not args.no_progress))
+
+
+COMMANDS = {"train": _train, "resume": _resume, "evaluate": _evaluate, "render": _render}
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from .runs import RunFolderError
+
+    try:
+        COMMANDS[args.command](args)
+    except (ValueError, RunFolderError) as exc:  # bad input: one line, nothing written
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+    return 0

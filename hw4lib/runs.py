@@ -1,0 +1,223 @@
+"""Run folders: the one interface between training and everything after it.
+
+A run folder holds (names and columns are a public contract, see README):
+
+* ``config.json``      algorithm, agent config, train config, env spec
+* ``metadata.json``    versions, git commit, machine, seed, status, wall time
+* ``episodes.csv``     episode, step, return, length, wall_time  (training episodes)
+* ``evaluations.csv``  step, mean_return, std_return, returns, wall_time  (deterministic)
+* ``checkpoint.pt``    everything needed to resume exactly (``checkpoint.prev.pt``: the one before)
+* ``final.pt``         online actor and critic weights after the last step
+
+Every file is written atomically (temporary file, fsync, rename), so a killed
+process leaves either the old file or the new one, never half of one.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, from_dict, to_dict
+from .envs import EnvSpec
+
+CONFIG, METADATA, EPISODES, EVALUATIONS = "config.json", "metadata.json", "episodes.csv", "evaluations.csv"
+CHECKPOINT, PREVIOUS_CHECKPOINT, FINAL = "checkpoint.pt", "checkpoint.prev.pt", "final.pt"
+RUN_FILES = (CONFIG, METADATA, EPISODES, EVALUATIONS, CHECKPOINT, PREVIOUS_CHECKPOINT, FINAL)
+EPISODE_COLUMNS = ("episode", "step", "return", "length", "wall_time")
+EVALUATION_COLUMNS = ("step", "mean_return", "std_return", "returns", "wall_time")
+FORMAT_VERSION = 1
+
+
+class RunFolderError(ValueError):
+    """A run folder that is missing, foreign, incomplete or corrupted."""
+
+
+# ---- atomic writes ------------------------------------------------------
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; run folders are meant to be shared
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_json(path: Path, data: dict[str, Any]) -> None:
+    atomic_write_bytes(path, (json.dumps(data, indent=2, sort_keys=False) + "\n").encode())
+
+
+def read_json(path: Path) -> dict[str, Any]:
+    return json.loads(Path(path).read_text())
+
+
+def _csv_text(columns: tuple[str, ...], rows: list[tuple]) -> str:
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(columns)
+    writer.writerows(rows)
+    return out.getvalue()
+
+
+def write_csv(path: Path, columns: tuple[str, ...], rows: list[tuple]) -> None:
+    atomic_write_bytes(path, _csv_text(columns, rows).encode())
+
+
+def append_csv_row(path: Path, columns: tuple[str, ...], row: tuple) -> None:
+    """Live progress between checkpoints; the checkpoint rewrites the file whole."""
+    new = not Path(path).exists()
+    with open(path, "a", newline="") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        if new:
+            writer.writerow(columns)
+        writer.writerow(row)
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    """Columns of a run CSV as numpy arrays (``returns`` stays a list of arrays)."""
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        columns = reader.fieldnames or []
+    out: dict[str, Any] = {}
+    for name in columns:
+        if name == "returns":
+            out[name] = [np.array([float(x) for x in r[name].split(";") if x]) for r in rows]
+        else:
+            out[name] = np.array([float(r[name]) for r in rows])
+    return out
+
+
+# ---- checkpoints --------------------------------------------------------
+def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
+    """Write ``checkpoint.pt`` atomically; the previous one becomes ``checkpoint.prev.pt``."""
+    run_dir = Path(run_dir)
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    current = run_dir / CHECKPOINT
+    if current.exists():
+        os.replace(current, run_dir / PREVIOUS_CHECKPOINT)
+    atomic_write_bytes(current, buffer.getvalue())
+
+
+def _load_trusted(path: Path) -> dict[str, Any]:
+    # weights_only: tensors and plain containers only; a pickled payload is refused, never run
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def load_checkpoint(run_dir: Path) -> dict[str, Any]:
+    """The newest readable checkpoint; falls back to the previous one if the newest is damaged."""
+    run_dir = Path(run_dir)
+    errors = []
+    for name in (CHECKPOINT, PREVIOUS_CHECKPOINT):
+        path = run_dir / name
+        if not path.exists():
+            continue
+        try:
+            return _load_trusted(path)
+        except Exception as exc:  # damaged or untrusted: say so, try the older one
+            first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            errors.append(f"{name}: {first_line[:200]}")
+    if errors:
+        raise RunFolderError(f"no usable checkpoint in {run_dir} ({'; '.join(errors)})")
+    raise RunFolderError(f"no checkpoint in {run_dir}; nothing to resume")
+
+
+# ---- configs and agents -------------------------------------------------
+def write_config(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig, spec: EnvSpec) -> None:
+    write_json(Path(run_dir) / CONFIG, {"format": FORMAT_VERSION, "algo": agent_config.algo,
+                                        "agent": to_dict(agent_config), "train": to_dict(train_config),
+                                        "env": asdict(spec)})
+
+
+def _config_json(run_dir: Path) -> dict[str, Any]:
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise RunFolderError(f"run folder {run_dir} does not exist")
+    path = run_dir / CONFIG
+    if not path.exists():
+        raise RunFolderError(f"{run_dir} is not a run folder (no {CONFIG})")
+    try:
+        data = read_json(path)
+        if data.get("format") != FORMAT_VERSION or data.get("algo") not in AGENT_CONFIGS:
+            raise ValueError("unknown format or algorithm")
+        return data
+    except (ValueError, KeyError) as exc:
+        raise RunFolderError(f"{path} is not an hw4lib run config ({exc})") from None
+
+
+def read_agent_config(run_dir: Path) -> DDPGConfig:
+    data = _config_json(run_dir)
+    return from_dict(AGENT_CONFIGS[data["algo"]], data["agent"])
+
+
+def read_train_config(run_dir: Path) -> TrainConfig:
+    return from_dict(TrainConfig, _config_json(run_dir)["train"])
+
+
+def read_spec(run_dir: Path) -> EnvSpec:
+    env = _config_json(run_dir)["env"]
+    return EnvSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in env.items()})
+
+
+def load_agent(run_dir: Path):
+    """The trained agent of a run: final weights if the run finished, else its latest checkpoint.
+
+    ``agent.act(obs, explore=False)`` gives a numpy action in the env's bounds,
+    ``agent.q_values(obs, action)`` one estimate per online critic.
+    """
+    from .agents import make_agent
+
+    run_dir = Path(run_dir)
+    agent = make_agent(read_spec(run_dir), read_agent_config(run_dir), read_train_config(run_dir).seed)
+    if (run_dir / FINAL).exists():
+        try:
+            weights = _load_trusted(run_dir / FINAL)
+        except Exception as exc:
+            raise RunFolderError(f"{run_dir / FINAL} is unreadable ({type(exc).__name__})") from None
+    else:
+        weights = load_checkpoint(run_dir)["agent"]
+    agent.actor.load_state_dict(weights["actor"])
+    agent.critic.load_state_dict(weights["critic"])
+    return agent
+
+
+@dataclass
+class Run:
+    """What a finished or running run folder holds, loaded for plots and tables."""
+
+    run_dir: Path
+    algo: str
+    agent_config: DDPGConfig
+    train_config: TrainConfig
+    metadata: dict[str, Any]
+    episodes: dict[str, np.ndarray]
+    evaluations: dict[str, Any]
+
+
+def load_run(run_dir: Path) -> Run:
+    run_dir = Path(run_dir)
+    data = _config_json(run_dir)
+    empty_ep = {c: np.array([]) for c in EPISODE_COLUMNS}
+    empty_ev = {c: np.array([]) for c in EVALUATION_COLUMNS}
+    return Run(run_dir=run_dir, algo=data["algo"], agent_config=read_agent_config(run_dir),
+               train_config=read_train_config(run_dir),
+               metadata=read_json(run_dir / METADATA) if (run_dir / METADATA).exists() else {},
+               episodes=read_csv(run_dir / EPISODES) if (run_dir / EPISODES).exists() else empty_ep,
+               evaluations=read_csv(run_dir / EVALUATIONS) if (run_dir / EVALUATIONS).exists() else empty_ev)

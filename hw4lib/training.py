@@ -1,0 +1,256 @@
+"""The training loop: env, buffer, warm-up, exploration, evaluation, checkpoints.
+
+The loop owns everything with side effects; the agent only acts and updates.
+Checkpoints are taken at episode ends (so the env needs no mid-episode state)
+and hold every generator's state, which makes a resumed run identical to one
+that was never stopped.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from . import runs
+from .agents import DDPG, make_agent
+from .buffer import ReplayBuffer
+from .config import DDPGConfig, TrainConfig
+from .envs import env_spec, make_env
+
+
+class NumericalError(RuntimeError):
+    """A non-finite loss, Q value or parameter; training stops, the last good checkpoint stays."""
+
+
+@dataclass
+class LoopState:
+    """Counters and records of the loop; saved whole in every checkpoint."""
+
+    step: int = 0                  # env steps taken
+    episode: int = 0               # training episodes finished
+    last_checkpoint: int = 0       # step of the last checkpoint
+    wall_time: float = 0.0         # seconds spent training before this process
+    episodes: list = field(default_factory=list)      # rows of episodes.csv
+    evaluations: list = field(default_factory=list)   # rows of evaluations.csv
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def evaluation_seeds(seed: int, episodes: int) -> list[int]:
+    """Fixed start states for every evaluation of a run, apart from the training env's."""
+    return [int(x) for x in np.random.SeedSequence([seed, 2024]).generate_state(episodes)]
+
+
+def evaluate(agent: DDPG, env, seeds: list[int]) -> np.ndarray:
+    """Deterministic returns of μ(s; θ), one episode per seed, no exploration noise."""
+    returns = []
+    for s in seeds:
+        obs, _ = env.reset(seed=s)
+        total, done = 0.0, False
+        while not done:
+            obs, reward, terminated, truncated, _ = env.step(agent.act(obs, explore=False))
+            total += float(reward)
+            done = terminated or truncated
+        returns.append(total)
+    return np.array(returns)
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def _metadata(train_config: TrainConfig) -> dict:
+    import gymnasium
+    try:
+        import mujoco
+        mujoco_version = mujoco.__version__
+    except ImportError:
+        mujoco_version = None
+    return {"seed": train_config.seed, "git_commit": _git_commit(),
+            "versions": {"python": platform.python_version(), "torch": torch.__version__,
+                         "gymnasium": gymnasium.__version__, "mujoco": mujoco_version, "numpy": np.__version__},
+            "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+                        "cpus": os.cpu_count(), "torch_threads": train_config.torch_threads},
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "status": "running", "step": 0, "wall_time": 0.0}
+
+
+def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
+    """Refuse to mix runs: an existing run folder is replaced only with ``overwrite``."""
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise runs.RunFolderError(f"{run_dir} exists and is not a folder")
+    if run_dir.is_dir() and any(run_dir.iterdir()):
+        if not (run_dir / runs.CONFIG).exists():
+            raise runs.RunFolderError(f"{run_dir} is not empty and holds no hw4lib run; choose another --run-dir")
+        if not overwrite:
+            raise runs.RunFolderError(f"{run_dir} already holds a run; use 'resume {run_dir}' or pass --overwrite")
+        for name in runs.RUN_FILES:  # only our own files; anything else the user put there stays
+            (run_dir / name).unlink(missing_ok=True)
+    run_dir.mkdir(parents=True, exist_ok=True)
+
+
+def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
+          overwrite: bool = False, progress: bool = True) -> runs.Run:
+    """Train a new run into ``run_dir`` and return it loaded."""
+    run_dir = Path(run_dir)
+    env = make_env(train_config.env_id)  # validates the env before anything is written
+    spec = env_spec(env, train_config.env_id)
+    env.close()
+    prepare_run_dir(run_dir, overwrite)
+    runs.write_config(run_dir, agent_config, train_config, spec)
+    runs.write_json(run_dir / runs.METADATA, _metadata(train_config))
+    return _run_loop(run_dir, resume_from=None, progress=progress)
+
+
+def resume(run_dir: str | Path, *, progress: bool = True) -> runs.Run:
+    """Continue a stopped run from its last checkpoint to its ``total_steps``."""
+    run_dir = Path(run_dir)
+    runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder
+    return _run_loop(run_dir, resume_from=runs.load_checkpoint(run_dir), progress=progress)
+
+
+def _run_loop(run_dir: Path, resume_from: dict | None, progress: bool) -> runs.Run:
+    agent_config, cfg = runs.read_agent_config(run_dir), runs.read_train_config(run_dir)
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(cfg.torch_threads)
+    env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
+    try:
+        return _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress)
+    finally:
+        env.close()
+        eval_env.close()
+        torch.set_num_threads(previous_threads)
+
+
+def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> runs.Run:
+    spec = env_spec(env, cfg.env_id)
+    agent = make_agent(spec, agent_config, cfg.seed)
+    buffer = ReplayBuffer(spec.obs_dim, spec.act_dim, agent_config.buffer_size, seed=cfg.seed + 2)
+    warmup_rng = np.random.default_rng(cfg.seed + 3)  # uniform actions during learning_starts
+    state = LoopState()
+    metadata = runs.read_json(run_dir / runs.METADATA)
+
+    obs, _ = env.reset(seed=cfg.seed)
+    if resume_from is not None:
+        if resume_from["state"]["step"] >= cfg.total_steps:
+            return runs.load_run(run_dir)  # nothing left to do
+        agent.load_state_dict(resume_from["agent"])
+        buffer.load_state_dict(resume_from["buffer"])
+        warmup_rng.bit_generator.state = resume_from["warmup_rng"]
+        state = LoopState(**resume_from["state"])
+        env.unwrapped.np_random.bit_generator.state = resume_from["env_rng"]
+        obs, _ = env.reset()  # checkpoints sit at episode ends: the next episode starts here
+        # the CSVs may hold rows written after the checkpoint: the checkpoint's records win
+        runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, state.episodes)
+        runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, state.evaluations)
+
+    seeds = evaluation_seeds(cfg.seed, cfg.eval_episodes)
+    started = time.perf_counter()
+    wall = lambda: state.wall_time + time.perf_counter() - started  # noqa: E731
+    episode_return, episode_length = 0.0, 0
+    last_eval = state.evaluations[-1][1] if state.evaluations else float("nan")
+    last_return = state.episodes[-1][2] if state.episodes else float("nan")
+    bar = tqdm(total=cfg.total_steps, initial=state.step, disable=not progress, unit="step", dynamic_ncols=True,
+               desc=f"{agent_config.algo} seed {cfg.seed}", mininterval=0.5, smoothing=0.05)
+
+    def checkpoint(status: str) -> None:
+        nonlocal started
+        state.wall_time, started = wall(), time.perf_counter()  # wall time now counts from here
+        runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, state.episodes)
+        runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, state.evaluations)
+        runs.save_checkpoint(run_dir, {"agent": agent.state_dict(), "buffer": buffer.state_dict(),
+                                       "warmup_rng": warmup_rng.bit_generator.state,
+                                       "env_rng": env.unwrapped.np_random.bit_generator.state,
+                                       "state": state.as_dict()})
+        metadata.update(status=status, step=state.step, wall_time=round(state.wall_time, 3),
+                        steps_per_second=round(state.step / max(state.wall_time, 1e-9), 1))
+        runs.write_json(run_dir / runs.METADATA, metadata)
+
+    try:
+        while state.step < cfg.total_steps:
+            if state.step < agent_config.learning_starts:
+                unit_action = warmup_rng.uniform(-1.0, 1.0, spec.act_dim).astype(np.float32)
+            else:
+                unit_action = agent.act_unit(obs, explore=True)
+            next_obs, reward, terminated, truncated, _ = env.step(agent.scaler.to_env(unit_action))
+            # s'_t is the real next observation even on truncation; only `terminated` stops bootstrapping
+            buffer.add(obs, unit_action, reward, next_obs, terminated)
+            state.step += 1
+            episode_return += float(reward)
+            episode_length += 1
+
+            if state.step > agent_config.learning_starts:
+                info = agent.update(buffer.sample(agent_config.batch_size))
+                if not (math.isfinite(info["critic_loss"]) and math.isfinite(info["q"])):
+                    raise NumericalError(f"non-finite critic loss or Q value at step {state.step} "
+                                         f"(critic_loss={info['critic_loss']}, q={info['q']}); "
+                                         f"the last good checkpoint is kept in {run_dir}")
+
+            if state.step % cfg.eval_every == 0 or state.step == cfg.total_steps:
+                returns = evaluate(agent, eval_env, seeds)
+                last_eval = float(returns.mean())
+                row = (state.step, last_eval, float(returns.std()), ";".join(f"{r:.3f}" for r in returns),
+                       round(wall(), 3))
+                state.evaluations.append(row)
+                runs.append_csv_row(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, row)
+
+            if terminated or truncated:
+                state.episode += 1
+                last_return = episode_return
+                row = (state.episode, state.step, round(episode_return, 6), episode_length, round(wall(), 3))
+                state.episodes.append(row)
+                runs.append_csv_row(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, row)
+                if state.step - state.last_checkpoint >= cfg.checkpoint_every and state.step < cfg.total_steps:
+                    state.last_checkpoint = state.step
+                    checkpoint("running")
+                obs, _ = env.reset()
+                episode_return, episode_length = 0.0, 0
+            else:
+                obs = next_obs
+
+            if state.step % 100 == 0 or state.step == cfg.total_steps:
+                bar.update(state.step - bar.n)
+                bar.set_postfix_str(f"episode {state.episode} return {last_return:.0f} eval {last_eval:.0f}",
+                                    refresh=False)
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"\ninterrupted at step {state.step}; continue with: python -m hw4lib resume {run_dir}",
+              file=sys.stderr)
+        raise
+    bar.close()
+
+    _check_parameters(agent, state.step)
+    state.last_checkpoint = state.step
+    checkpoint("complete")
+    runs.atomic_write_bytes(run_dir / runs.FINAL, _final_weights(agent))
+    return runs.load_run(run_dir)
+
+
+def _check_parameters(agent: DDPG, step: int) -> None:
+    for name, module in (("actor", agent.actor), ("critic", agent.critic)):
+        if not all(torch.isfinite(p).all() for p in module.parameters()):
+            raise NumericalError(f"non-finite {name} parameter at step {step}")
+
+
+def _final_weights(agent: DDPG) -> bytes:
+    import io
+
+    buffer = io.BytesIO()
+    torch.save({"actor": agent.actor.state_dict(), "critic": agent.critic.state_dict()}, buffer)
+    return buffer.getvalue()

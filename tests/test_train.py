@@ -1,0 +1,125 @@
+"""The training loop end to end: files, truncation, determinism, resume, learning."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from hw4lib import DDPGConfig, TD3Config, TrainConfig, load_agent, load_run, resume, train
+import hw4lib.training as train_module
+from hw4lib.runs import EPISODE_COLUMNS, EVALUATION_COLUMNS
+
+TINY = dict(hidden_sizes=(32, 32), batch_size=32)
+
+
+def deterministic_rows(path):
+    """A run CSV without its wall-clock column."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+
+
+def final_weights(run_dir):
+    return torch.load(run_dir / "final.pt", weights_only=True)
+
+
+def test_truncation_bootstraps_to_infinite_horizon_value(tmp_path):
+    # never terminates, reward 1, truncated after 5 steps: Q(s0) must reach 1/(1-γ) = 10,
+    # not the truncated sum 4.1 (nor 3.6, what treating truncation as terminal converges to)
+    cfg = DDPGConfig(gamma=0.9, tau=0.05, hidden_sizes=(32, 32), batch_size=64, learning_starts=100,
+                     actor_lr=1e-3, critic_lr=3e-3)
+    train(cfg, TrainConfig(env_id="tests.fake_envs:Hw4Constant-v0", total_steps=3000, eval_every=3000,
+                           eval_episodes=1), tmp_path / "run", progress=False)
+    agent = load_agent(tmp_path / "run")
+    q0 = agent.q_values(np.array([0.5, -0.5]), agent.act(np.array([0.5, -0.5])))[0]
+    assert abs(q0 - 10.0) < 1.0, q0
+
+
+def test_short_hopper_run_writes_every_file(tmp_path):
+    run_dir = tmp_path / "hopper"
+    run = train(TD3Config(learning_starts=200, **TINY),
+                TrainConfig(env_id="Hopper-v5", total_steps=600, eval_every=300, eval_episodes=2,
+                            checkpoint_every=200), run_dir, progress=False)
+    for name in ("config.json", "metadata.json", "episodes.csv", "evaluations.csv", "checkpoint.pt", "final.pt"):
+        assert (run_dir / name).is_file(), name
+    with open(run_dir / "episodes.csv") as f:
+        assert tuple(next(csv.reader(f))) == EPISODE_COLUMNS
+    with open(run_dir / "evaluations.csv") as f:
+        assert tuple(next(csv.reader(f))) == EVALUATION_COLUMNS
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["algo"] == "td3" and config["train"]["total_steps"] == 600 and config["env"]["obs_dim"] == 11
+    meta = json.loads((run_dir / "metadata.json").read_text())
+    assert meta["status"] == "complete" and meta["step"] == 600 and meta["seed"] == 0
+    assert {"torch", "gymnasium", "mujoco", "numpy", "python"} <= set(meta["versions"])
+    assert run.evaluations["step"].tolist() == [300, 600]
+    assert all(len(r) == 2 for r in run.evaluations["returns"])
+    ep = run.episodes
+    assert ep["episode"].tolist() == list(range(1, len(ep["episode"]) + 1))
+    assert np.all(np.diff(ep["step"]) == ep["length"][1:])  # each episode's length is the step gap
+    assert ep["step"][0] == ep["length"][0]
+
+
+def small_run(tmp_path, name, seed=0, total=900, algo=TD3Config, **kw):
+    return train(algo(learning_starts=150, **TINY),
+                 TrainConfig(env_id="Pendulum-v1", total_steps=total, seed=seed, eval_every=300, eval_episodes=2,
+                             checkpoint_every=250), tmp_path / name, progress=False, **kw)
+
+
+def test_same_seed_same_run_different_seed_different_run(tmp_path):
+    small_run(tmp_path, "a")
+    small_run(tmp_path, "b")
+    small_run(tmp_path, "c", seed=1)
+    for name in ("episodes.csv", "evaluations.csv"):
+        assert deterministic_rows(tmp_path / "a" / name) == deterministic_rows(tmp_path / "b" / name)
+        assert deterministic_rows(tmp_path / "a" / name) != deterministic_rows(tmp_path / "c" / name)
+    wa, wb = final_weights(tmp_path / "a"), final_weights(tmp_path / "b")
+    assert all(torch.equal(wa["actor"][k], wb["actor"][k]) for k in wa["actor"])
+
+
+@pytest.mark.parametrize("algo", [DDPGConfig, TD3Config])
+def test_resume_after_stop_equals_straight_run(tmp_path, monkeypatch, algo):
+    small_run(tmp_path, "straight", algo=algo)
+
+    real_evaluate, calls = train_module.evaluate, []
+
+    def stop_at_second_evaluation(*args, **kwargs):  # a Ctrl-C after the first checkpoints
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real_evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "evaluate", stop_at_second_evaluation)
+    with pytest.raises(KeyboardInterrupt):
+        small_run(tmp_path, "stopped", algo=algo)
+    monkeypatch.setattr(train_module, "evaluate", real_evaluate)
+    assert json.loads((tmp_path / "stopped" / "metadata.json").read_text())["status"] == "running"
+    resume(tmp_path / "stopped", progress=False)
+
+    for name in ("episodes.csv", "evaluations.csv"):
+        assert deterministic_rows(tmp_path / "straight" / name) == deterministic_rows(tmp_path / "stopped" / name)
+    wa, wb = final_weights(tmp_path / "straight"), final_weights(tmp_path / "stopped")
+    for part in ("actor", "critic"):
+        assert all(torch.equal(wa[part][k], wb[part][k]) for k in wa[part])
+
+
+def test_existing_run_is_not_overwritten_without_permission(tmp_path):
+    from hw4lib.runs import RunFolderError
+
+    small_run(tmp_path, "a", total=300)
+    before = (tmp_path / "a" / "episodes.csv").read_bytes()
+    with pytest.raises(RunFolderError, match="already holds a run"):
+        small_run(tmp_path, "a", total=300, seed=3)
+    assert (tmp_path / "a" / "episodes.csv").read_bytes() == before
+    small_run(tmp_path, "a", total=300, seed=3, overwrite=True)
+    assert load_run(tmp_path / "a").train_config.seed == 3
+
+
+def test_td3_learns_pendulum(tmp_path):
+    # random play scores about -1200; a learned swing-up about -150 to -250
+    run = train(TD3Config(hidden_sizes=(64, 64), learning_starts=1000, batch_size=128),
+                TrainConfig(env_id="Pendulum-v1", total_steps=8000, eval_every=1000, eval_episodes=5),
+                tmp_path / "pendulum", progress=False)
+    assert run.evaluations["mean_return"][0] < -900
+    assert run.evaluations["mean_return"][-1] > -400, run.evaluations["mean_return"]
