@@ -45,9 +45,16 @@ def _overrides(args: argparse.Namespace, cls: type) -> dict:
             if getattr(args, name, None) is not None}
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``error: <what> (see <prog> --help)``, exit status 2."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(EXIT_USAGE, f"error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m hw4lib", description=__doc__.split("\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser = _Parser(prog="python -m hw4lib", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser("train", help="train DDPG or TD3 into a run folder",
                        description="Train DDPG (handout Algorithm 1) or TD3 (Algorithm 2) into a new run folder. "
@@ -57,6 +64,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run folder to create (default: runs/<algo>-<env>-seed<seed>)")
     p.add_argument("--overwrite", action="store_true", help="replace the run already in --run-dir")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--seeds", type=int, nargs="+", default=None,
+                   help="train several seeds, each into <run-dir>/seed<S> (replaces --seed)")
+    p.add_argument("--workers", type=int, default=2, help="parallel processes for --seeds (default: 2)")
+    p.add_argument("--resume", action="store_true",
+                   help="with --seeds: continue seeds that have a checkpoint, keep finished ones, start the rest")
     _add_config_flags(p, TrainConfig)
     _add_config_flags(p, TD3Config)  # TD3Config holds every DDPGConfig field too
 
@@ -98,7 +110,21 @@ def _train(args: argparse.Namespace) -> None:
         raise ValueError(f"--{td3_only[0].replace('_', '-')} is a TD3 setting; it does not apply to --algo {args.algo}")
     agent_config: DDPGConfig = cls(**agent_overrides)
     train_config = TrainConfig(**_overrides(args, TrainConfig))
-    run_dir = args.run_dir or Path("runs") / f"{args.algo}-{train_config.env_id.replace(':', '_')}-seed{train_config.seed}"
+    env_name = train_config.env_id.replace(":", "_").replace("/", "_")
+    if args.seeds is not None:
+        from .runs import load_run
+        from .sweep import train_seeds
+
+        if args.seed is not None:
+            raise ValueError("give either --seed or --seeds, not both")
+        root = args.run_dir or Path("runs") / f"{args.algo}-{env_name}"
+        for run_dir in train_seeds(agent_config, train_config, args.seeds, root, workers=args.workers,
+                                   overwrite=args.overwrite, resume=args.resume, progress=not args.no_progress):
+            _print_summary(load_run(run_dir))
+        return
+    if args.resume:
+        raise ValueError("--resume goes with --seeds; for one run use: python -m hw4lib resume RUN_DIR")
+    run_dir = args.run_dir or Path("runs") / f"{args.algo}-{env_name}-seed{train_config.seed}"
     run = train(agent_config, train_config, run_dir, overwrite=args.overwrite, progress=not args.no_progress)
     _print_summary(run)
 
@@ -134,6 +160,9 @@ def _render(args: argparse.Namespace) -> None:
     for name in ("episodes", "width", "height", "fps"):
         if getattr(args, name) <= 0:
             raise ValueError(f"--{name} must be a positive integer, got {getattr(args, name)}")
+    from .runs import read_train_config
+
+    read_train_config(args.run_dir)  # a missing or foreign folder is refused before any GL work
     from .render import render_run  # chooses the GL backend before MuJoCo is imported
 
     results = render_run(args.run_dir, args.out, episodes=args.episodes, seed=args.seed, width=args.width,
@@ -162,4 +191,9 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
+    except RuntimeError as exc:  # environment problems (no GL backend, numerical fault): one line too
+        if type(exc).__name__ not in ("RenderBackendError", "NumericalError"):
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     return 0

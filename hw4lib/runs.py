@@ -121,6 +121,10 @@ def _load_trusted(path: Path) -> dict[str, Any]:
     return torch.load(path, map_location="cpu", weights_only=True)
 
 
+def has_checkpoint(run_dir: Path) -> bool:
+    return any((Path(run_dir) / name).exists() for name in (CHECKPOINT, PREVIOUS_CHECKPOINT))
+
+
 def load_checkpoint(run_dir: Path) -> dict[str, Any]:
     """The newest readable checkpoint; falls back to the previous one if the newest is damaged."""
     run_dir = Path(run_dir)

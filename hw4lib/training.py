@@ -14,8 +14,10 @@ import platform
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Union
 
 import numpy as np
 import torch
@@ -26,6 +28,10 @@ from .agents import DDPG, make_agent
 from .buffer import ReplayBuffer
 from .config import DDPGConfig, TrainConfig
 from .envs import env_spec, make_env
+
+
+# True: a tqdm bar; False: silent; a callable: called as report(step, status_text) every 100 steps
+Progress = Union[bool, Callable[[int, str], None]]
 
 
 class NumericalError(RuntimeError):
@@ -106,7 +112,7 @@ def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
 
 
 def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
-          overwrite: bool = False, progress: bool = True) -> runs.Run:
+          overwrite: bool = False, progress: Progress = True) -> runs.Run:
     """Train a new run into ``run_dir`` and return it loaded."""
     run_dir = Path(run_dir)
     env = make_env(train_config.env_id)  # validates the env before anything is written
@@ -118,14 +124,16 @@ def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Pa
     return _run_loop(run_dir, resume_from=None, progress=progress)
 
 
-def resume(run_dir: str | Path, *, progress: bool = True) -> runs.Run:
+def resume(run_dir: str | Path, *, progress: Progress = True) -> runs.Run:
     """Continue a stopped run from its last checkpoint to its ``total_steps``."""
     run_dir = Path(run_dir)
     runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder
+    if not runs.has_checkpoint(run_dir):  # stopped before its first checkpoint: nothing to keep, start over
+        return _run_loop(run_dir, resume_from=None, progress=progress)
     return _run_loop(run_dir, resume_from=runs.load_checkpoint(run_dir), progress=progress)
 
 
-def _run_loop(run_dir: Path, resume_from: dict | None, progress: bool) -> runs.Run:
+def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress) -> runs.Run:
     agent_config, cfg = runs.read_agent_config(run_dir), runs.read_train_config(run_dir)
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(cfg.torch_threads)
@@ -159,6 +167,9 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> r
         # the CSVs may hold rows written after the checkpoint: the checkpoint's records win
         runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, state.episodes)
         runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, state.evaluations)
+    else:  # a fresh start, also after a stop before the first checkpoint: no stale rows
+        runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, [])
+        runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, [])
 
     seeds = evaluation_seeds(cfg.seed, cfg.eval_episodes)
     started = time.perf_counter()
@@ -166,11 +177,13 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> r
     episode_return, episode_length = 0.0, 0
     last_eval = state.evaluations[-1][1] if state.evaluations else float("nan")
     last_return = state.episodes[-1][2] if state.episodes else float("nan")
-    bar = tqdm(total=cfg.total_steps, initial=state.step, disable=not progress, unit="step", dynamic_ncols=True,
+    report = progress if callable(progress) else None
+    bar = tqdm(total=cfg.total_steps, initial=state.step, disable=not progress or report is not None, unit="step", dynamic_ncols=True,
                desc=f"{agent_config.algo} seed {cfg.seed}", mininterval=0.5, smoothing=0.05)
 
     def checkpoint(status: str) -> None:
         nonlocal started
+        _check_parameters(agent, state.step)  # never save a checkpoint that cannot be resumed
         state.wall_time, started = wall(), time.perf_counter()  # wall time now counts from here
         runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, state.episodes)
         runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, state.evaluations)
@@ -225,9 +238,12 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> r
                 obs = next_obs
 
             if state.step % 100 == 0 or state.step == cfg.total_steps:
-                bar.update(state.step - bar.n)
-                bar.set_postfix_str(f"episode {state.episode} return {last_return:.0f} eval {last_eval:.0f}",
-                                    refresh=False)
+                status = f"episode {state.episode} return {last_return:.0f} eval {last_eval:.0f}"
+                if report is not None:
+                    report(state.step, status)
+                else:
+                    bar.update(state.step - bar.n)
+                    bar.set_postfix_str(status, refresh=False)
     except KeyboardInterrupt:
         bar.close()
         print(f"\ninterrupted at step {state.step}; continue with: python -m hw4lib resume {run_dir}",
@@ -236,9 +252,10 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> r
     bar.close()
 
     _check_parameters(agent, state.step)
+    # final weights first: a kill between the two leaves an older checkpoint, whose resume rewrites them
+    runs.atomic_write_bytes(run_dir / runs.FINAL, _final_weights(agent))
     state.last_checkpoint = state.step
     checkpoint("complete")
-    runs.atomic_write_bytes(run_dir / runs.FINAL, _final_weights(agent))
     return runs.load_run(run_dir)
 
 

@@ -1,0 +1,99 @@
+"""Several seeds at once: one process per seed, ``workers`` at a time, one progress display.
+
+Each seed trains into ``<run_root>/seed<S>`` exactly as ``train`` would alone
+(same files, same numbers); processes use one torch thread each by default, so
+two workers fill two cores.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+from dataclasses import replace
+from pathlib import Path
+
+from tqdm.auto import tqdm
+
+from .config import DDPGConfig, TrainConfig
+
+
+def seed_dir(run_root: Path, seed: int) -> Path:
+    return Path(run_root) / f"seed{seed}"
+
+
+def _worker(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: Path, overwrite: bool, resume: bool,
+            updates: mp.Queue) -> None:
+    from .training import resume as resume_run
+    from .training import train
+
+    seed = train_config.seed
+
+    def report(step: int, status: str) -> None:
+        updates.put((seed, step, status))
+
+    try:
+        if resume and (run_dir / "checkpoint.pt").exists():
+            resume_run(run_dir, progress=report)
+        else:
+            # in resume mode a folder without a checkpoint has nothing worth keeping
+            train(agent_config, train_config, run_dir, overwrite=overwrite or resume, progress=report)
+        updates.put((seed, train_config.total_steps, "done"))
+    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises
+        updates.put((seed, -1, f"failed: {type(exc).__name__}: {exc}"))
+
+
+def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: list[int], run_root: str | Path, *,
+                workers: int = 2, overwrite: bool = False, resume: bool = False, progress: bool = True) -> list[Path]:
+    """Train ``seeds`` in parallel processes; returns their run folders.
+
+    With ``resume``, a seed whose folder holds a checkpoint continues from it and a
+    finished seed is left as it is, so the same command restarts a stopped sweep.
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers}")
+    if len(set(seeds)) != len(seeds) or not seeds:
+        raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
+    run_root = Path(run_root)
+    jobs = [(replace(train_config, seed=s), seed_dir(run_root, s)) for s in seeds]
+    if not resume:  # refuse before any process starts, so nothing is half-written
+        from .training import prepare_run_dir
+        for _, run_dir in jobs:
+            if run_dir.is_dir() and any(run_dir.iterdir()) and not overwrite:
+                prepare_run_dir(run_dir, overwrite=False)  # raises the usual one-line error
+
+    ctx = mp.get_context("spawn")  # fresh interpreters: no forked torch thread pools
+    updates = ctx.Queue()
+    bars = {s: tqdm(total=train_config.total_steps, position=i, desc=f"{agent_config.algo} seed {s}", unit="step",
+                    disable=not progress, dynamic_ncols=True, leave=True) for i, s in enumerate(seeds)}
+    pending, running, failures = list(jobs), {}, []
+    try:
+        while pending or running:
+            while pending and len(running) < workers:
+                cfg, run_dir = pending.pop(0)
+                proc = ctx.Process(target=_worker, args=(agent_config, cfg, run_dir, overwrite, resume, updates))
+                proc.start()
+                running[cfg.seed] = proc
+                bars[cfg.seed].reset()  # its clock starts now, not when the sweep did
+            try:
+                seed, step, status = updates.get(timeout=1.0)
+            except queue.Empty:
+                for seed, proc in list(running.items()):
+                    if not proc.is_alive():  # died without a word (e.g. killed)
+                        failures.append(f"seed {seed}: process exited with code {proc.exitcode}")
+                        running.pop(seed)
+                continue
+            if step >= 0:
+                bars[seed].update(step - bars[seed].n)
+                bars[seed].set_postfix_str(status, refresh=False)
+            if status == "done" or step < 0:
+                if step < 0:
+                    failures.append(f"seed {seed}: {status}")
+                running.pop(seed).join()
+    finally:
+        for proc in running.values():
+            proc.terminate()
+        for bar in bars.values():
+            bar.close()
+    if failures:
+        raise RuntimeError("; ".join(failures))
+    return [run_dir for _, run_dir in jobs]

@@ -1,0 +1,72 @@
+"""Run or resume a small training run, optionally SIGKILLing itself at a chosen point.
+
+    python tests/kill_driver.py RUN_DIR train|resume [KILL_POINT N]
+
+KILL_POINT is where the process dies, the N-th time it gets there:
+  checkpoint-write  halfway through writing checkpoint.pt's temporary file
+  evaluation        at the start of an evaluation (mid-episode in the training env)
+  episode-row       right after a training episode's CSV row is appended
+"""
+
+import os
+import signal
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import hw4lib.runs as runs  # noqa: E402
+import hw4lib.training as training  # noqa: E402
+from hw4lib import TD3Config, TrainConfig  # noqa: E402
+
+AGENT = TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=150)
+TRAIN = TrainConfig(env_id="Pendulum-v1", total_steps=1400, eval_every=300, eval_episodes=1, checkpoint_every=200)
+
+
+def die_at(point: str, n: int) -> None:
+    count = {"calls": 0}
+
+    def hit() -> bool:
+        count["calls"] += 1
+        return count["calls"] == n
+
+    def die() -> None:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+    if point == "checkpoint-write":
+        real = runs.atomic_write_bytes
+
+        def write(path, data):
+            if Path(path).name == runs.CHECKPOINT and hit():
+                with open(Path(path).parent / f".{runs.CHECKPOINT}.partial.tmp", "wb") as f:
+                    f.write(data[: len(data) // 2])
+                    f.flush()
+                    os.fsync(f.fileno())
+                die()
+            real(path, data)
+
+        runs.atomic_write_bytes = write
+    elif point == "evaluation":
+        real_eval = training.evaluate
+        training.evaluate = lambda *a, **k: die() if hit() else real_eval(*a, **k)
+    elif point == "episode-row":
+        real_row = runs.append_csv_row
+
+        def row(path, columns, values):
+            real_row(path, columns, values)
+            if Path(path).name == runs.EPISODES and hit():
+                die()
+
+        runs.append_csv_row = row
+    else:
+        raise SystemExit(f"unknown kill point {point}")
+
+
+if __name__ == "__main__":
+    run_dir, mode = Path(sys.argv[1]), sys.argv[2]
+    if len(sys.argv) > 3:
+        die_at(sys.argv[3], int(sys.argv[4]))
+    if mode == "train":
+        training.train(AGENT, TRAIN, run_dir, progress=False)
+    else:
+        training.resume(run_dir, progress=False)

@@ -1,0 +1,126 @@
+"""The command line: a real run, and bad input refused in one line with nothing written."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hw4lib.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = ["--env", "Pendulum-v1", "--total-steps", "400", "--learning-starts", "200", "--hidden-sizes", "16", "16",
+         "--eval-every", "200", "--eval-episodes", "1", "--no-progress"]
+
+
+def files_under(path):
+    return sorted(p.relative_to(path) for p in Path(path).rglob("*"))
+
+
+def test_train_then_evaluate_through_python_dash_m(tmp_path):
+    run_dir = tmp_path / "smoke"
+    out = subprocess.run([sys.executable, "-m", "hw4lib", "train", "--algo", "ddpg", *SMALL, "--run-dir", str(run_dir)],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "final evaluation" in out.stdout
+    assert (run_dir / "final.pt").exists()
+    out = subprocess.run([sys.executable, "-m", "hw4lib", "evaluate", str(run_dir), "--episodes", "2"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "deterministic return over 2 episodes" in out.stdout
+
+
+def test_help_lists_every_config_field_with_its_default(capsys):
+    from hw4lib.config import TD3Config, TrainConfig, field_help
+
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = capsys.readouterr().out
+    for cls in (TD3Config, TrainConfig):
+        for name in field_help(cls):
+            assert "--" + name.replace("_", "-") in text
+    assert "(default: 0.99)" in text and "--env ENV_ID" in text
+
+
+BAD_TRAIN = [
+    (["--env", "NoSuchEnv-v9"], "NoSuchEnv"),
+    (["--algo", "sac"], "invalid choice: 'sac'"),
+    (["--env", "CartPole-v1"], "Discrete action space"),
+    (["--env", "tests.fake_envs:Hw4Discrete-v0"], "Discrete action space"),
+    (["--env", "tests.fake_envs:Hw4Unbounded-v0"], "unbounded action space"),
+    (["--total-steps", "0"], "total_steps must be a positive integer, got 0"),
+    (["--total-steps", "-5"], "total_steps must be a positive integer, got -5"),
+    (["--gamma", "1.0"], "gamma must be in [0, 1), got 1.0"),
+    (["--gamma", "-0.5"], "gamma must be in [0, 1), got -0.5"),
+    (["--tau", "0"], "tau must be in (0, 1], got 0.0"),
+    (["--tau", "1.5"], "tau must be in (0, 1], got 1.5"),
+    (["--exploration-noise", "-0.1"], "exploration_noise must be a finite number >= 0, got -0.1"),
+    (["--exploration-noise", "nan"], "exploration_noise must be a finite number >= 0, got nan"),
+    (["--target-noise", "inf"], "target_noise must be a finite number >= 0, got inf"),
+    (["--actor-lr", "-1"], "actor_lr must be a finite number > 0, got -1.0"),
+    (["--critic-lr", "nan"], "critic_lr must be a finite number > 0, got nan"),
+    (["--batch-size", "0"], "batch_size must be a positive integer, got 0"),
+    (["--buffer-size", "-1"], "buffer_size must be a positive integer, got -1"),
+    (["--hidden-sizes", "64", "0"], "each of hidden_sizes must be a positive integer, got 0"),
+    (["--policy-delay", "0"], "policy_delay must be a positive integer, got 0"),
+    (["--algo", "ddpg", "--policy-delay", "2"], "--policy-delay is a TD3 setting"),
+    (["--batch-size", "x"], "invalid int value: 'x'"),
+]
+
+
+@pytest.mark.parametrize("args, message", BAD_TRAIN, ids=[" ".join(a) for a, _ in BAD_TRAIN])
+def test_bad_train_input_one_line_exit_2_nothing_written(tmp_path, monkeypatch, capsys, args, message):
+    monkeypatch.chdir(tmp_path)  # the default run folder would be created here
+    with pytest.raises(SystemExit) as exit_info:
+        raise SystemExit(main(["train", *args, "--no-progress"]))
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ") and message in err, err
+    assert files_under(tmp_path) == []
+
+
+def test_existing_run_refused_untouched_then_overwritten(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    assert main(["train", *SMALL, "--run-dir", str(run_dir)]) == 0
+    before = {p: p.read_bytes() for p in run_dir.iterdir()}
+    assert main(["train", *SMALL, "--seed", "4", "--run-dir", str(run_dir)]) == 2
+    err = capsys.readouterr().err
+    assert "already holds a run" in err and err.count("\n") == 1
+    assert {p: p.read_bytes() for p in run_dir.iterdir()} == before
+    assert main(["train", *SMALL, "--seed", "4", "--run-dir", str(run_dir), "--overwrite"]) == 0
+
+
+def test_foreign_folder_is_never_used(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    for argv in (["train", *SMALL, "--run-dir", str(tmp_path)], ["train", *SMALL, "--run-dir", str(tmp_path), "--overwrite"]):
+        assert main(argv) == 2
+        assert "holds no hw4lib run" in capsys.readouterr().err
+    assert files_under(tmp_path) == [Path("notes.txt")]
+
+
+@pytest.mark.parametrize("command", [["evaluate"], ["resume"], ["render", "--out", "x.mp4"]])
+def test_missing_or_foreign_run_folder(tmp_path, monkeypatch, capsys, command):
+    monkeypatch.chdir(tmp_path)
+    assert main([command[0], str(tmp_path / "nope"), *command[1:]]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    (tmp_path / "foreign").mkdir()
+    (tmp_path / "foreign" / "config.json").write_text('{"something": "else"}')
+    assert main([command[0], str(tmp_path / "foreign"), *command[1:]]) == 2
+    err = capsys.readouterr().err
+    assert "not an hw4lib run config" in err and err.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["config.json", "foreign"]
+
+
+def test_sweep_trains_each_seed_into_its_own_folder(tmp_path):
+    root = tmp_path / "sweep"
+    assert main(["train", *SMALL, "--seeds", "0", "1", "--workers", "2", "--run-dir", str(root)]) == 0
+    assert sorted(p.name for p in root.iterdir()) == ["seed0", "seed1"]
+    from hw4lib import load_run
+
+    runs = [load_run(root / f"seed{s}") for s in (0, 1)]
+    assert [r.train_config.seed for r in runs] == [0, 1]
+    assert all(r.metadata["status"] == "complete" for r in runs)
+    # the same sweep again with --resume leaves finished seeds as they are
+    before = (root / "seed0" / "episodes.csv").read_bytes()
+    assert main(["train", *SMALL, "--seeds", "0", "1", "--resume", "--run-dir", str(root)]) == 0
+    assert (root / "seed0" / "episodes.csv").read_bytes() == before
