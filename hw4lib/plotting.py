@@ -1,0 +1,515 @@
+"""Figures and tables for handout Section 2 (2.2 DDPG, 2.3 TD3) from run folders.
+
+Everything here reads ``hw4lib.runs.Run`` objects (``load_run`` / ``load_runs``)
+and nothing else, so a figure can be redrawn from ``results/`` at any time:
+
+* ``plot_training_returns``: the handout's figure, the episodic return of the
+  *training* episodes (with exploration noise) against the episode number,
+  one thin line per seed and a smoothed mean over seeds in bold;
+* ``plot_evaluations``: the deterministic evaluation return μ(s; θ) against env
+  steps, the mean over seeds with a 95% bootstrap confidence band over seeds,
+  and the TD3 paper's Hopper numbers (Fujimoto et al. 2018) for reference;
+* ``compare_algorithms``: DDPG and TD3 on the same axes;
+* ``results_table`` / ``table_markdown`` / ``display_table``: final returns and
+  the steps and wall time to a return threshold, per seed and mean ± std;
+* ``hyperparameter_table``: a run's config with the handout's symbols.
+
+Figure functions take an optional ``ax``, draw on it (or on a new figure) and
+return the Axes (``compare_algorithms`` returns the Figure); none calls
+``plt.show()``, so a notebook's inline backend shows each figure once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from .config import field_help
+from .runs import CONFIG, Run, load_run
+
+__all__ = [
+    "TD3_PAPER_HOPPER",
+    "Table",
+    "bootstrap_band",
+    "compare_algorithms",
+    "display_table",
+    "evaluation_summary",
+    "final_returns",
+    "hyperparameter_table",
+    "load_runs",
+    "mean_over_seeds",
+    "moving_average",
+    "plot_evaluations",
+    "plot_training_returns",
+    "results_table",
+    "table_markdown",
+]
+
+TD3_PAPER_HOPPER: tuple[tuple[int, float, float | None], ...] = (
+    (100_000, 659.0, 752.0),
+    (200_000, 2441.0, 746.0),
+    (300_000, 2410.0, 900.0),
+    (500_000, 2933.0, None),
+    (1_000_000, 3391.0, None),
+)
+"""(env steps, mean return, std or None): TD3 on Hopper in Fujimoto et al. (2018),
+10 seeds, deterministic evaluation. Plotted by ``plot_evaluations(reference=True)``."""
+
+_REFERENCE_GID = "td3-paper-reference"
+_EVAL_MEAN_GID = "evaluation-mean"
+
+
+# ---- loading ---------------------------------------------------------------
+def load_runs(root: str | Path) -> list[Run]:
+    """Every run folder under ``root`` (``root`` itself if it is one), sorted by seed.
+
+    A missing ``root`` gives an empty list, so ``if load_runs(...)`` asks
+    whether results exist.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        return []
+    if (root / CONFIG).exists():
+        folders = [root]
+    else:
+        folders = sorted({p.parent for p in root.rglob(CONFIG)})
+    runs = [load_run(folder) for folder in folders]
+    return sorted(runs, key=lambda r: (r.train_config.seed, str(r.run_dir)))
+
+
+def _algo_name(runs: Sequence[Run]) -> str:
+    names = sorted({r.algo.upper() for r in runs})
+    return "/".join(names) if names else "?"
+
+
+def _require(runs: Sequence[Run]) -> None:
+    if not runs:
+        raise ValueError("no runs to plot: load_runs found no run folder (train first, e.g. `make train`)")
+
+
+def _axes(ax: Axes | None, figsize: tuple[float, float] = (7.5, 4.8)) -> Axes:
+    if ax is not None:
+        return ax
+    _, ax = plt.subplots(figsize=figsize, layout="constrained")
+    return ax
+
+
+# ---- statistics ------------------------------------------------------------
+def mean_over_seeds(series: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Element-wise mean of 1-d arrays of different lengths, and how many arrays
+    reach each index: index i averages only the arrays longer than i."""
+    length = max((len(s) for s in series), default=0)
+    table = np.full((len(series), length), np.nan)
+    for k, s in enumerate(series):
+        table[k, : len(s)] = s
+    count = np.sum(~np.isnan(table), axis=0)
+    with np.errstate(invalid="ignore"):
+        mean = np.nansum(table, axis=0) / np.maximum(count, 1)
+    return mean, count
+
+
+def moving_average(values: np.ndarray, window: int) -> np.ndarray:
+    """Trailing mean over the last ``window`` values (fewer at the start)."""
+    values = np.asarray(values, dtype=float)
+    if window <= 1 or len(values) == 0:
+        return values.copy()
+    cumsum = np.concatenate([[0.0], np.cumsum(values)])
+    idx = np.arange(1, len(values) + 1)
+    lo = np.maximum(idx - window, 0)
+    return (cumsum[idx] - cumsum[lo]) / (idx - lo)
+
+
+def bootstrap_band(values: np.ndarray, *, confidence: float = 0.95, n_boot: int = 2000,
+                   rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and percentile bootstrap confidence band over seeds.
+
+    ``values`` is (seeds, points), NaN where a seed has no value; each point
+    resamples its available seeds with replacement ``n_boot`` times. Returns
+    (mean, low, high), each (points,). One seed, or identical seeds, give a
+    band of zero width.
+    """
+    values = np.atleast_2d(np.asarray(values, dtype=float))
+    rng = rng if rng is not None else np.random.default_rng(0)
+    alpha = (1.0 - confidence) / 2.0
+    points = values.shape[1]
+    mean, low, high = (np.full(points, np.nan) for _ in range(3))
+    for j in range(points):
+        column = values[:, j][~np.isnan(values[:, j])]
+        if len(column) == 0:
+            continue
+        mean[j] = column.mean()
+        resampled = column[rng.integers(0, len(column), size=(n_boot, len(column)))].mean(axis=1)
+        low[j], high[j] = np.quantile(resampled, [alpha, 1.0 - alpha])
+        # rounding in the resampled means must not put the mean outside its band
+        low[j], high[j] = min(low[j], mean[j]), max(high[j], mean[j])
+    return mean, low, high
+
+
+def evaluation_summary(runs: Sequence[Run], *, confidence: float = 0.95, n_boot: int = 2000,
+                       rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
+    """Per evaluation step: mean over seeds of ``mean_return``, its bootstrap band, and
+    how many seeds have that step (a run still going has fewer steps than the others)."""
+    steps = np.unique(np.concatenate([np.asarray(r.evaluations["step"], dtype=float) for r in runs]
+                                     or [np.array([])]))
+    table = np.full((len(runs), len(steps)), np.nan)
+    for k, run in enumerate(runs):
+        index = np.searchsorted(steps, run.evaluations["step"])
+        table[k, index] = run.evaluations["mean_return"]
+    mean, low, high = bootstrap_band(table, confidence=confidence, n_boot=n_boot, rng=rng)
+    return {"step": steps, "mean": mean, "low": low, "high": high, "seeds": np.sum(~np.isnan(table), axis=0)}
+
+
+# ---- figures ---------------------------------------------------------------
+def plot_training_returns(runs: Sequence[Run], ax: Axes | None = None, smooth: int = 20, *,
+                          color: str | None = None, label: str | None = None, seeds: bool = True) -> Axes:
+    """The handout's figure: training episodic return against episode number.
+
+    Each seed is a thin line (``seeds=False`` leaves them out); the bold line
+    is the mean over the seeds that reach each episode index (seeds finish
+    different numbers of episodes in the same steps), then a trailing moving
+    average over ``smooth`` episodes. Returns include exploration noise.
+    """
+    _require(runs)
+    ax = _axes(ax)
+    color = color or "C0"
+    name = label or _algo_name(runs)
+    if seeds:
+        for k, run in enumerate(runs):
+            ax.plot(run.episodes["episode"], run.episodes["return"], lw=0.6, alpha=0.35, color=color,
+                    label=f"{name}: each seed" if k == 0 else "_nolegend_", gid=f"seed-{run.train_config.seed}")
+    mean, count = mean_over_seeds([run.episodes["return"] for run in runs])
+    episodes = np.arange(1, len(mean) + 1)
+    window = f", {smooth}-episode moving average" if smooth > 1 else ""
+    ax.plot(episodes, moving_average(mean, smooth), lw=2.2, color=color, gid="mean",
+            label=f"{name}: mean of {len(runs)} seeds{window}")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("episodic return (training, with exploration noise)")
+    env = runs[0].train_config.env_id
+    if not ax.get_title():
+        ax.set_title(f"{name} on {env}: training episodes")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small", loc="upper left", title_fontsize="small",
+              title="episode i: mean over the seeds that reach episode i")
+    return ax
+
+
+def _draw_reference(ax: Axes, x_max: float) -> None:
+    """(Re)draw the TD3 paper's points up to ``x_max``; a second call replaces the first's."""
+    for container in [c for c in ax.containers if getattr(c, "hw4lib_reference", False)]:
+        container.remove()
+    for line in [line for line in ax.lines if line.get_gid() == _REFERENCE_GID]:
+        line.remove()
+    points = [p for p in TD3_PAPER_HOPPER if p[0] <= x_max]
+    if not points:  # say so rather than leave the reader looking for it
+        first = TD3_PAPER_HOPPER[0][0]
+        ax.plot([], [], "D", color="black", gid=_REFERENCE_GID,
+                label=f"TD3 paper on Hopper: first point at {first:,} steps, beyond this x range")
+        return
+    steps = np.array([p[0] for p in points], dtype=float)
+    means = np.array([p[1] for p in points])
+    errors = np.array([p[2] if p[2] is not None else 0.0 for p in points])
+    container = ax.errorbar(steps, means, yerr=errors, fmt="D", color="black", ms=6, capsize=4, lw=1.2, zorder=5,
+                            label="TD3 paper on Hopper (Fujimoto et al. 2018): mean ± std of 10 seeds")
+    container.hw4lib_reference = True
+    container.lines[0].set_gid(_REFERENCE_GID)
+
+
+def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | None = None,
+                     reference: bool = True, *, color: str | None = None, confidence: float = 0.95,
+                     n_boot: int = 2000, rng: np.random.Generator | None = None) -> Axes:
+    """Deterministic evaluation return against env steps: mean over seeds and a
+    ``confidence`` bootstrap band over seeds.
+
+    Each step averages the seeds that have it (a shorter run drops out at
+    its end). Call it again on the same ``ax`` for another algorithm: each call
+    takes the next color. ``reference`` marks the TD3 paper's Hopper numbers
+    within the x range.
+    """
+    _require(runs)
+    ax = _axes(ax)
+    rng = rng if rng is not None else np.random.default_rng(0)
+    summary = evaluation_summary(runs, confidence=confidence, n_boot=n_boot, rng=rng)
+    previous = [line for line in ax.lines if line.get_gid() == _EVAL_MEAN_GID]
+    color = color or f"C{len(previous)}"
+    name = label or _algo_name(runs)
+    episodes = runs[0].train_config.eval_episodes
+    fewer = " (fewer at the end)" if summary["seeds"].size and summary["seeds"].min() < len(runs) else ""
+    ax.plot(summary["step"], summary["mean"], color=color, lw=2.0, marker="o" if len(summary["step"]) < 3 else None,
+            gid=_EVAL_MEAN_GID, label=f"{name}: mean of {len(runs)} seeds{fewer}")
+    ax.fill_between(summary["step"], summary["low"], summary["high"], color=color, alpha=0.2, lw=0,
+                    label=f"{name}: {confidence:.0%} bootstrap CI over seeds")
+    if reference or any(line.get_gid() == _REFERENCE_GID for line in ax.lines):
+        x_max = max(float(np.max(line.get_xdata())) for line in ax.lines if line.get_gid() == _EVAL_MEAN_GID
+                    and len(line.get_xdata()))
+        _draw_reference(ax, x_max)
+    ax.set_xlabel("environment steps")
+    ax.set_ylabel(f"evaluation return\n(deterministic μ(s; θ), mean of {episodes} episodes)")
+    if not ax.get_title():
+        ax.set_title(f"{name} on {runs[0].train_config.env_id}: deterministic evaluation")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small", loc="upper left")
+    return ax
+
+
+def compare_algorithms(groups: Mapping[str, Sequence[Run]], *, reference: bool = True, smooth: int = 20) -> Figure:
+    """DDPG and TD3 (or any labelled groups of runs) side by side: deterministic
+    evaluation against steps (left) and the smoothed training return against
+    episodes (right), one color per group."""
+    groups = {name: runs for name, runs in groups.items() if runs}
+    if not groups:
+        raise ValueError("no runs to compare")
+    fig, (left, right) = plt.subplots(1, 2, figsize=(13.0, 5.0), layout="constrained")
+    for i, (name, runs) in enumerate(groups.items()):
+        plot_evaluations(runs, ax=left, label=name, reference=reference, color=f"C{i}")
+        plot_training_returns(runs, ax=right, smooth=smooth, color=f"C{i}", label=name, seeds=False)
+    names = " vs ".join(groups)
+    left.set_title(f"{names}: deterministic evaluation")
+    right.set_title(f"{names}: training episodes")
+    return fig
+
+
+# ---- tables ----------------------------------------------------------------
+class Table(str):
+    """Markdown text that Jupyter shows as a table and nbconvert's LaTeX/PDF
+    exporter as a LaTeX ``tabular`` (it prefers ``text/latex`` to markdown)."""
+
+    latex: str
+
+    def __new__(cls, markdown: str, latex: str) -> Table:
+        table = super().__new__(cls, markdown)
+        table.latex = latex
+        return table
+
+    def _repr_markdown_(self) -> str:
+        return str(self)
+
+    def _repr_latex_(self) -> str:
+        return self.latex
+
+    def _repr_pretty_(self, printer: Any, cycle: bool) -> None:
+        printer.text(str(self))
+
+
+_LATEX_ESCAPES = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
+                  "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
+                  "±": r"$\pm$", "≥": r"$\geq$", "≤": r"$\leq$"}
+
+
+def _latex_escape(text: str) -> str:
+    return "".join(_LATEX_ESCAPES.get(ch, ch) for ch in text)
+
+
+def _markdown_escape(text: str) -> str:
+    return text.replace("|", r"\|")
+
+
+def _tabular(header: Sequence[str], cells: Sequence[Sequence[str]], *, latex_header: Sequence[str] | None = None,
+             latex_cells: Sequence[Sequence[str]] | None = None, caption: str = "") -> Table:
+    """A Table from already formatted cells; LaTeX cells default to escaped markdown cells."""
+    lines = ["| " + " | ".join(_markdown_escape(h) for h in header) + " |",
+             "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(_markdown_escape(c) for c in row) + " |" for row in cells]
+    markdown = "\n".join(lines) + (f"\n\n{caption}" if caption else "")
+    latex_header = latex_header or [_latex_escape(h) for h in header]
+    latex_cells = latex_cells or [[_latex_escape(c) for c in row] for row in cells]
+    # adjustbox (loaded by nbconvert's LaTeX template) shrinks a wide table to the text width
+    body = [r"\begin{center}", r"\begin{adjustbox}{max width=\linewidth}",
+            r"\begin{tabular}{" + "l" * len(header) + "}", r"\hline",
+            " & ".join(latex_header) + r" \\", r"\hline"]
+    body += [" & ".join(row) + r" \\" for row in latex_cells]
+    body += [r"\hline", r"\end{tabular}", r"\end{adjustbox}", r"\end{center}"]
+    if caption:
+        body.append(r"\par\noindent " + _latex_escape(caption))
+    return Table(markdown, "\n".join(body))
+
+
+def _trained(run: Run) -> tuple[int, float]:
+    """Env steps and wall seconds trained so far: the largest of metadata.json and the
+    CSVs' last rows (a live run's metadata lags until its next checkpoint)."""
+    steps = [float(run.metadata.get("step", 0) or 0)]
+    walls = [float(run.metadata.get("wall_time", 0.0) or 0.0)]
+    for table in (run.episodes, run.evaluations):
+        if len(table["step"]):
+            steps.append(float(table["step"][-1]))
+            walls.append(float(table["wall_time"][-1]))
+    return int(max(steps)), max(walls)
+
+
+def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episodes: int = 10) -> list[dict[str, Any]]:
+    """One row per seed and a last row of mean and sample std over seeds.
+
+    Per seed: ``final_step`` and ``final_return``, the last evaluation's
+    ``mean_return`` (mean of its deterministic episodes); ``training_return``,
+    the mean of the last ``last_episodes`` training episodes;
+    ``steps_to_threshold`` and ``time_to_threshold``, the step and
+    evaluations.csv ``wall_time`` of the first evaluation with ``mean_return``
+    ≥ ``threshold`` (None: not reached); ``total_steps`` and ``wall_time``
+    trained; ``status`` from metadata.json. The last row has ``seed`` =
+    "mean ± std" and (mean, std) pairs, over the seeds that reached the
+    threshold for the two threshold columns, and ``reached`` = "k/n".
+    """
+    _require(runs)
+    rows: list[dict[str, Any]] = []
+    for run in runs:
+        ev = run.evaluations
+        has_eval = len(ev["step"]) > 0
+        reached = np.flatnonzero(np.asarray(ev["mean_return"]) >= threshold) if has_eval else np.array([], int)
+        total_steps, wall = _trained(run)
+        returns = np.asarray(run.episodes["return"], dtype=float)
+        rows.append({
+            "seed": run.train_config.seed,
+            "algo": run.algo,
+            "threshold": threshold,
+            "final_step": int(ev["step"][-1]) if has_eval else None,
+            "final_return": float(ev["mean_return"][-1]) if has_eval else None,
+            "training_return": float(returns[-last_episodes:].mean()) if len(returns) else None,
+            "reached": bool(len(reached)),
+            "steps_to_threshold": int(ev["step"][reached[0]]) if len(reached) else None,
+            "time_to_threshold": float(ev["wall_time"][reached[0]]) if len(reached) else None,
+            "total_steps": total_steps,
+            "wall_time": wall,
+            "status": run.metadata.get("status", "unknown"),
+        })
+
+    def stats(key: str) -> tuple[float, float] | None:
+        values = np.array([r[key] for r in rows if r[key] is not None], dtype=float)
+        if len(values) == 0:
+            return None
+        return float(values.mean()), float(values.std(ddof=1)) if len(values) > 1 else 0.0
+
+    summary: dict[str, Any] = {"seed": "mean ± std", "algo": rows[0]["algo"], "threshold": threshold,
+                               "reached": f"{sum(r['reached'] for r in rows)}/{len(rows)}", "status": ""}
+    for key in ("final_step", "final_return", "training_return", "steps_to_threshold", "time_to_threshold",
+                "total_steps", "wall_time"):
+        summary[key] = stats(key)
+    rows.append(summary)
+    return rows
+
+
+def _seconds(value: float) -> str:
+    if value < 120:
+        return f"{value:.0f} s"
+    if value < 2 * 3600:
+        return f"{value / 60:.1f} min"
+    return f"{value / 3600:.2f} h"
+
+
+def _cell(value: Any, kind: str) -> str:
+    if value is None:
+        return "not reached" if kind in ("steps_to", "time_to") else "–"
+    if isinstance(value, tuple):
+        mean, std = value
+        return f"{_cell(mean, kind)} ± {_cell(std, kind)}"
+    if kind in ("steps", "steps_to"):
+        return f"{value:,.0f}"
+    if kind in ("time", "time_to"):
+        return _seconds(value)
+    return f"{value:.1f}"
+
+
+_COLUMNS = (("seed", "seed", "text"), ("final_step", "last eval step", "steps"),
+            ("final_return", "final eval return", "return"), ("training_return", "last 10 training episodes", "return"),
+            ("steps_to_threshold", "steps to ≥ {t:g}", "steps_to"), ("time_to_threshold", "wall time to ≥ {t:g}", "time_to"),
+            ("total_steps", "steps trained", "steps"), ("wall_time", "wall time", "time"))
+
+
+def _table_cells(rows: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[list[str]]]:
+    threshold = rows[0]["threshold"] if rows else 1500
+    header = [title.format(t=threshold) for _, title, _ in _COLUMNS]
+    cells = []
+    for row in rows:
+        line = []
+        for key, _, kind in _COLUMNS:
+            value = row.get(key)
+            if key == "seed":
+                line.append(str(value))
+            elif key == "steps_to_threshold" and isinstance(row.get("reached"), str):  # summary row
+                line.append(f"{_cell(value, kind)} ({row['reached']} reached)" if value else
+                            f"not reached ({row['reached']})")
+            else:
+                line.append(_cell(value, kind))
+        cells.append(line)
+    return header, cells
+
+
+def table_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
+    """``results_table`` rows as a markdown table."""
+    header, cells = _table_cells(rows)
+    return str(_tabular(header, cells))
+
+
+def display_table(rows: Sequence[Mapping[str, Any]]) -> Table:
+    """``results_table`` rows for a notebook: markdown in Jupyter, a LaTeX tabular in the PDF."""
+    header, cells = _table_cells(rows)
+    caption = ("Final eval return: mean of the deterministic evaluation episodes at the last evaluation. "
+               "Mean ± sample std over seeds; the threshold columns average the seeds that reached it.")
+    return _tabular(header, cells, caption=caption)
+
+
+_SYMBOLS = {  # field -> (markdown math, LaTeX math): the handout's names (Algorithms 1 and 2)
+    "gamma": ("γ", r"$\gamma$"), "tau": ("τ", r"$\tau$"), "actor_lr": ("λ", r"$\lambda$"),
+    "critic_lr": ("η", r"$\eta$"), "exploration_noise": ("σ", r"$\sigma$"), "buffer_size": ("N", "$N$"),
+    "batch_size": ("M", "$M$"), "noise_clip": ("c", "$c$"), "target_noise": ("σ'", r"$\sigma'$"),
+    "policy_delay": ("n", "$n$"),
+}
+_DEVIATIONS = ("learning_starts", "behavior_actor")
+
+
+def _value(value: Any) -> str:
+    if isinstance(value, tuple):
+        return "(" + ", ".join(str(v) for v in value) + ")"
+    if isinstance(value, float):
+        return f"{value:g}"
+    if isinstance(value, int) and not isinstance(value, bool):
+        return f"{value:,}"
+    return str(value)
+
+
+def hyperparameter_table(run: Run) -> Table:
+    """The run's agent config (and training budget) with the handout symbol beside each
+    field; the two deviations from the handout (``learning_starts``, ``behavior_actor``)
+    are marked. A ``str`` of markdown that also renders as LaTeX in the PDF."""
+    config = run.agent_config
+    helps = field_help(type(config))
+    header = ["field", "symbol", "value", "meaning"]
+    cells, latex_cells = [], []
+    for f in fields(config):
+        value = getattr(config, f.name)
+        meaning = helps[f.name][1]
+        deviation = f.name in _DEVIATIONS
+        symbol_md, symbol_tex = _SYMBOLS.get(f.name, ("", ""))
+        if deviation:
+            meaning = meaning.removeprefix("deviation: ").removeprefix("deviation switch: ")
+            cells.append([f"**{f.name}**", "deviation", _value(value), meaning])
+            latex_cells.append([r"\textbf{" + _latex_escape(f.name) + "}", "deviation", _latex_escape(_value(value)),
+                                _latex_escape(meaning)])
+        else:
+            cells.append([f"`{f.name}`", symbol_md, _value(value), meaning])
+            latex_cells.append([r"\texttt{" + _latex_escape(f.name) + "}", symbol_tex,
+                                _latex_escape(_value(value)), _latex_escape(meaning)])
+    train = run.train_config
+    for name in ("env_id", "total_steps", "eval_every", "eval_episodes"):
+        meaning = field_help(type(train))[name][1]
+        value = _value(getattr(train, name))
+        cells.append([f"`{name}`", "", value, meaning])
+        latex_cells.append([r"\texttt{" + _latex_escape(name) + "}", "", _latex_escape(value), _latex_escape(meaning)])
+    caption = (f"{run.algo.upper()} config of {run.run_dir.name} (seed {train.seed}). "
+               "Deviations from the handout: learning_starts (uniform-random warm-up without updates) "
+               "and behavior_actor (which actor explores).")
+    latex_header = ["field", "symbol", "value", "meaning"]
+    table = _tabular(header, cells, latex_header=latex_header, latex_cells=latex_cells, caption=caption)
+    # long help texts: a paragraph column for the meaning so the table fits the page
+    latex = table.latex.replace(r"\begin{tabular}{llll}", r"\begin{tabular}{lllp{0.5\linewidth}}")
+    return Table(str(table), latex)
+
+
+def final_returns(runs: Sequence[Run]) -> np.ndarray:
+    """The last evaluation's mean return of each run that has one (for goal checks in notebooks)."""
+    return np.array([r.evaluations["mean_return"][-1] for r in runs if len(r.evaluations["step"])], dtype=float)

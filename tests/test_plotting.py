@@ -1,0 +1,226 @@
+"""hw4lib.plotting on real run folders: tiny TD3 runs on Pendulum-v1, made once per module."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import shutil
+import subprocess
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # a test process, not a notebook: no display
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from hw4lib import TD3Config, TrainConfig, load_run, train  # noqa: E402
+from hw4lib import plotting  # noqa: E402
+
+SEEDS = (3, 10)  # "seed10" sorts before "seed3" by name: load_runs must sort by seed
+
+
+@pytest.fixture(scope="module")
+def run_root(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("runs") / "td3"
+    agent = TD3Config(hidden_sizes=(16, 16), learning_starts=100, batch_size=32, buffer_size=1000)
+    for seed in SEEDS:
+        cfg = TrainConfig(env_id="Pendulum-v1", total_steps=400, seed=seed, eval_every=100, eval_episodes=2)
+        train(agent, cfg, root / f"seed{seed}", progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def runs(run_root):
+    return plotting.load_runs(run_root)
+
+
+@pytest.fixture(autouse=True)
+def _no_show(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("figure functions must not call plt.show()")
+
+    monkeypatch.setattr(plt, "show", refuse)
+    yield
+    plt.close("all")
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def with_evaluations(run, **columns):
+    """A copy of ``run`` with some evaluation columns replaced."""
+    return dataclasses.replace(run, evaluations={**run.evaluations, **columns})
+
+
+def test_load_runs_sorted_by_seed_and_empty_for_missing_root(run_root, runs, tmp_path) -> None:
+    assert [r.train_config.seed for r in runs] == list(SEEDS)
+    assert [r.run_dir.name for r in runs] == [f"seed{s}" for s in SEEDS]
+    assert plotting.load_runs(tmp_path / "nothing") == []
+    assert [r.run_dir for r in plotting.load_runs(run_root / "seed3")] == [run_root / "seed3"]
+
+
+def test_bootstrap_band_contains_mean_and_shrinks_with_more_seeds(runs) -> None:
+    rng = np.random.default_rng(1)
+    two = plotting.evaluation_summary(runs, rng=rng)
+    six = plotting.evaluation_summary(list(runs) * 3, rng=rng)
+    for summary in (two, six):
+        assert np.all(summary["low"] <= summary["mean"]) and np.all(summary["mean"] <= summary["high"])
+    np.testing.assert_allclose(two["mean"], six["mean"])
+    differ = np.abs(runs[0].evaluations["mean_return"] - runs[1].evaluations["mean_return"]) > 1e-6
+    assert differ.any()
+    width2, width6 = two["high"] - two["low"], six["high"] - six["low"]
+    assert np.all(width6[differ] < width2[differ])
+
+    identical = plotting.evaluation_summary([runs[0]] * 4)
+    np.testing.assert_allclose(identical["low"], identical["high"])
+    np.testing.assert_allclose(identical["mean"], runs[0].evaluations["mean_return"])
+
+    mean, low, high = plotting.bootstrap_band(np.array([[1.0], [2.0], [3.0], [10.0]]), rng=np.random.default_rng(0))
+    assert low[0] < mean[0] == 4.0 < high[0]
+
+
+def test_evaluation_band_is_drawn_and_a_shorter_run_uses_the_seeds_it_has(runs) -> None:
+    ax = plotting.plot_evaluations(runs, label="TD3")
+    summary = plotting.evaluation_summary(runs)  # same default generator: same band
+    (mean_line,) = [line for line in ax.lines if line.get_gid() == "evaluation-mean"]
+    np.testing.assert_allclose(mean_line.get_xdata(), [100, 200, 300, 400])
+    np.testing.assert_allclose(mean_line.get_ydata(), np.mean([r.evaluations["mean_return"] for r in runs], axis=0))
+    vertices = np.vstack([p.vertices for p in ax.collections[0].get_paths()])
+    for step, low, high in zip(summary["step"], summary["low"], summary["high"]):
+        ys = vertices[np.isclose(vertices[:, 0], step), 1]
+        assert np.isclose(ys, low).any() and np.isclose(ys, high).any()
+
+    short = with_evaluations(runs[1], **{k: v[:2] for k, v in runs[1].evaluations.items()})
+    partial = plotting.evaluation_summary([runs[0], short])
+    np.testing.assert_array_equal(partial["seeds"], [2, 2, 1, 1])
+    np.testing.assert_allclose(partial["mean"][2:], runs[0].evaluations["mean_return"][2:])
+    np.testing.assert_allclose(partial["low"][2:], partial["high"][2:])  # one seed: no spread to show
+
+
+def test_two_algorithms_on_one_axis_and_reference_points(runs) -> None:
+    ax = plotting.plot_evaluations(runs[:1], label="DDPG")
+    plotting.plot_evaluations(runs[1:], ax=ax, label="TD3")
+    means = [line for line in ax.lines if line.get_gid() == "evaluation-mean"]
+    assert len(means) == 2 and means[0].get_color() != means[1].get_color()
+    labels = ax.get_legend_handles_labels()[1]
+    assert any(label.startswith("DDPG") for label in labels) and any(label.startswith("TD3") for label in labels)
+    # 400 steps: every reference point lies beyond the x range, and the legend says so
+    assert any("beyond this x range" in label for label in labels)
+
+    # the same data on a 1000x longer step axis reaches 400k steps: the 100k, 200k, 300k points show
+    longer = [with_evaluations(r, step=r.evaluations["step"] * 1000) for r in runs]
+    ax = plotting.plot_evaluations(longer, label="TD3")
+    plotting.plot_evaluations(longer, ax=ax, label="again")  # redrawn once, not twice
+    refs = [line for line in ax.lines if line.get_gid() == "td3-paper-reference"]
+    assert len(refs) == 1
+    np.testing.assert_allclose(refs[0].get_xdata(), [100_000, 200_000, 300_000])
+    np.testing.assert_allclose(refs[0].get_ydata(), [659, 2441, 2410])
+    assert any("TD3 paper" in label and "Fujimoto" in label for label in ax.get_legend_handles_labels()[1])
+
+    fig = plotting.compare_algorithms({"DDPG": runs[:1], "TD3": runs[1:]})
+    assert isinstance(fig, matplotlib.figure.Figure) and len(fig.axes) == 2
+
+
+def test_training_plot_has_a_thin_line_per_seed_and_the_mean(runs, run_root) -> None:
+    ax = plotting.plot_training_returns(runs, smooth=1)
+    assert ax.get_xlabel() == "episode"
+    assert ax.get_ylabel() == "episodic return (training, with exploration noise)"
+    (mean_line,) = [line for line in ax.lines if line.get_gid() == "mean"]
+    seed_lines = {line.get_gid(): line for line in ax.lines if line.get_gid() != "mean"}
+    assert sorted(seed_lines) == sorted(f"seed-{s}" for s in SEEDS)
+    for seed in SEEDS:
+        rows = read_rows(run_root / f"seed{seed}" / "episodes.csv")
+        line = seed_lines[f"seed-{seed}"]
+        np.testing.assert_allclose(line.get_xdata(), [float(r["episode"]) for r in rows])
+        np.testing.assert_allclose(line.get_ydata(), [float(r["return"]) for r in rows])
+        assert line.get_linewidth() < mean_line.get_linewidth()
+    returns = [np.array([float(r["return"]) for r in read_rows(run_root / f"seed{s}" / "episodes.csv")]) for s in SEEDS]
+    np.testing.assert_allclose(mean_line.get_ydata(), np.mean(returns, axis=0))
+    assert any("mean" in label for label in ax.get_legend_handles_labels()[1])
+    assert "reach" in ax.get_legend().get_title().get_text()
+
+    # seeds that finish different numbers of episodes: each index averages the seeds that reach it
+    shorter = dataclasses.replace(runs[1], episodes={k: v[:1] for k, v in runs[1].episodes.items()})
+    ax = plotting.plot_training_returns([runs[0], shorter], smooth=1)
+    (mean_line,) = [line for line in ax.lines if line.get_gid() == "mean"]
+    np.testing.assert_allclose(mean_line.get_xdata(), np.arange(1, len(returns[0]) + 1))
+    np.testing.assert_allclose(mean_line.get_ydata(), [(returns[0][0] + returns[1][0]) / 2, *returns[0][1:]])
+
+    smoothed = plotting.moving_average(np.array([1.0, 3.0, 5.0, 7.0]), 2)
+    np.testing.assert_allclose(smoothed, [1.0, 2.0, 4.0, 6.0])
+
+
+def test_results_table_numbers_are_the_csv_values(runs, run_root) -> None:
+    reached = plotting.results_table(runs, threshold=-1e6)  # below every return
+    missed = plotting.results_table(runs, threshold=1.0)    # Pendulum's returns are <= 0
+    assert len(reached) == len(missed) == len(SEEDS) + 1
+    for k, seed in enumerate(SEEDS):
+        folder = run_root / f"seed{seed}"
+        evaluations = read_rows(folder / "evaluations.csv")
+        episodes = read_rows(folder / "episodes.csv")
+        metadata = load_run(folder).metadata
+        row = reached[k]
+        assert row["seed"] == seed
+        assert row["final_step"] == int(evaluations[-1]["step"]) == 400
+        assert row["final_return"] == pytest.approx(float(evaluations[-1]["mean_return"]))
+        assert row["final_return"] == pytest.approx(np.mean([float(x) for x in evaluations[-1]["returns"].split(";")]),
+                                                    abs=1e-3)
+        assert row["training_return"] == pytest.approx(np.mean([float(r["return"]) for r in episodes[-10:]]))
+        assert row["reached"] and row["steps_to_threshold"] == int(evaluations[0]["step"])
+        assert row["time_to_threshold"] == pytest.approx(float(evaluations[0]["wall_time"]))
+        assert row["total_steps"] == metadata["step"] == 400
+        assert row["wall_time"] == pytest.approx(max(metadata["wall_time"], float(evaluations[-1]["wall_time"]),
+                                                     float(episodes[-1]["wall_time"])))
+        assert row["status"] == "complete"
+        assert not missed[k]["reached"] and missed[k]["steps_to_threshold"] is None
+        assert missed[k]["time_to_threshold"] is None
+    finals = [r["final_return"] for r in reached[:-1]]
+    summary = reached[-1]
+    assert summary["seed"] == "mean ± std" and summary["reached"] == "2/2"
+    assert summary["final_return"] == pytest.approx((np.mean(finals), np.std(finals, ddof=1)))
+    assert missed[-1]["reached"] == "0/2" and missed[-1]["steps_to_threshold"] is None
+
+    markdown = plotting.table_markdown(missed)
+    lines = markdown.splitlines()
+    assert lines[0].startswith("| seed |") and "≥ 1" in lines[0] and set(lines[1]) <= set("|-")
+    assert len(lines) == 2 + len(SEEDS) + 1
+    assert lines[2].startswith("| 3 |") and lines[3].startswith("| 10 |")
+    assert "not reached" in lines[2] and "0/2" in lines[-1]
+    assert f"{missed[0]['final_return']:.1f}" in lines[2]
+    assert "100" in plotting.table_markdown(reached).splitlines()[2]  # steps to threshold: the first evaluation
+
+
+def test_markdown_and_latex_reprs(runs, tmp_path) -> None:
+    table = plotting.display_table(plotting.results_table(runs, threshold=-1e6))
+    assert table._repr_markdown_().startswith("| seed |")
+    latex = table._repr_latex_()
+    assert r"\begin{tabular}" in latex and r"\end{tabular}" in latex and r"$\pm$" in latex
+    assert latex.count(r" \\") == 1 + len(SEEDS) + 1  # header, seeds, summary
+
+    hyper = plotting.hyperparameter_table(runs[0])
+    assert isinstance(hyper, str) and hyper == hyper._repr_markdown_()
+    for field, symbol in (("gamma", "γ"), ("tau", "τ"), ("actor_lr", "λ"), ("critic_lr", "η"),
+                          ("exploration_noise", "σ"), ("buffer_size", "N"), ("batch_size", "M"),
+                          ("noise_clip", "c"), ("target_noise", "σ'"), ("policy_delay", "n")):
+        (line,) = [line for line in hyper.splitlines() if line.startswith(f"| `{field}` |")]
+        assert line.split("|")[2].strip() == symbol
+    assert "| **learning_starts** | deviation | 100 |" in hyper
+    assert "| **behavior_actor** | deviation | target |" in hyper
+    hyper_latex = hyper._repr_latex_()
+    assert r"\texttt{actor\_lr} & $\lambda$ & 0.001" in hyper_latex and r"$\sigma'$" in hyper_latex
+
+    if shutil.which("xelatex") is None:
+        pytest.skip("xelatex is not installed: the LaTeX was checked as text only")
+    document = "\n".join([r"\documentclass{article}", r"\usepackage{fontspec}", r"\usepackage{adjustbox}",
+                          r"\setmainfont{DejaVu Serif}", r"\setmonofont{DejaVu Sans Mono}", r"\begin{document}",
+                          latex, hyper_latex, r"\end{document}"])
+    (tmp_path / "tables.tex").write_text(document)
+    proc = subprocess.run(["xelatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:]
+    assert "Missing character" not in (tmp_path / "tables.log").read_text()
