@@ -37,8 +37,9 @@ class DDPG:
             self.critic = Critic(spec.obs_dim, spec.act_dim, config.hidden_sizes, self.num_critics)
         self.actor_target = frozen_copy(self.actor)     # θ_tar = θ at initialisation
         self.critic_target = frozen_copy(self.critic)   # φ_tar = φ
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr)     # λ
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr)  # η
+        # fused=True: one kernel per parameter instead of about ten; the same Adam rule
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, fused=True)     # λ
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr, fused=True)  # η
         self.rng = np.random.default_rng(seed)                       # exploration noise N(0, σ²I)
         self.generator = torch.Generator().manual_seed(seed + 1)     # target smoothing noise (TD3)
         self.updates = 0                                             # critic updates so far: t in "t mod n"

@@ -7,6 +7,10 @@ env's bounds happens once, in ``envs.ActionScaler``.
 as stacked weight tensors and evaluates them with one batched matrix product
 per layer. Each critic has its own weights and its own initialisation, exactly
 as K separate MLPs would; batching only saves kernel launches.
+
+Speed on a laptop CPU (see benchmarks/bench_train.py): every layer is one
+``baddbmm`` (bias fused into the product) and ReLUs run in place, so an update
+is mostly matrix products and few extra passes over memory.
 """
 
 from __future__ import annotations
@@ -23,7 +27,8 @@ def mlp(sizes: Sequence[int], output_activation: nn.Module | None = None) -> nn.
     for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
         layers.append(nn.Linear(fan_in, fan_out))
         if i < len(sizes) - 2:
-            layers.append(nn.ReLU())
+            # in place is safe: Linear's backward needs its input, not its output
+            layers.append(nn.ReLU(inplace=True))
     if output_activation is not None:
         layers.append(output_activation)
     return nn.Sequential(*layers)
@@ -57,14 +62,14 @@ class Critic(nn.Module):
     def forward(self, obs: torch.Tensor, action: torch.Tensor, critics: slice = slice(None)) -> torch.Tensor:
         """Q values of the selected critics, shape (K', B); ``critics=slice(0, 1)`` is φ1 alone."""
         x = torch.cat([obs, action], dim=-1)
-        w, b = self.weights[0][critics], self.biases[0][critics]
-        h = torch.relu(torch.matmul(x, w) + b)  # (B, in) @ (K, in, h) -> (K, B, h)
-        last = len(self.weights) - 1
-        for i in range(1, last + 1):
-            w, b = self.weights[i][critics], self.biases[i][critics]
-            h = torch.baddbmm(b, h, w)
-            if i < last:
-                h = torch.relu(h)
+        weights, biases = list(self.weights), list(self.biases)
+        if critics != slice(None):  # slice only when asked: a slice's backward copies the gradient into zeros
+            weights, biases = [w[critics] for w in weights], [b[critics] for b in biases]
+        h = x.expand(weights[0].shape[0], *x.shape)  # every critic sees the same (B, in) input; a view, no copy
+        for i, (w, b) in enumerate(zip(weights, biases)):
+            h = torch.baddbmm(b, h, w)  # (K, B, in) @ (K, in, out) + (K, 1, out)
+            if i < len(weights) - 1:
+                h = h.relu_()  # in place is safe: baddbmm's backward needs its inputs, not its output
         return h.squeeze(-1)
 
 
