@@ -97,7 +97,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=["egl", "osmesa"], default=None,
                    help="OpenGL backend (default: MUJOCO_GL if set, else EGL, then OSMesa)")
     p.add_argument("--quality", action="store_true", help="shadows and reflections on (about 4x slower)")
+    p = sub.add_parser("report", help="build the submission: the PDF and the single .py",
+                       description="Execute every notebook headless, join them in handout order behind a title "
+                                   "page with the statements from report.toml, and write build/hw4_report.pdf "
+                                   "and build/hw4_submission.py.")
+    p.add_argument("--out-dir", type=Path, default=Path("build"), help="output folder (default: build)")
+    p.add_argument("--settings", type=Path, default=Path("report.toml"),
+                   help="the student's statements (default: report.toml)")
+    p.add_argument("--show-code", action="store_true", help="show code cells in the PDF (default: hidden)")
+    p.add_argument("--no-execute", action="store_true",
+                   help="reuse notebooks already executed into <out-dir>/executed")
+    p.add_argument("--code-only", action="store_true", help="only write the single-file .py")
     return parser
+
+
+def _report(args: argparse.Namespace) -> None:
+    if args.code_only:
+        from .bundle import write_bundle
+
+        print(write_bundle(args.out_dir / "hw4_submission.py"))
+        return
+    from .report import build_report
+
+    result = build_report(args.out_dir, args.settings, show_code=args.show_code, execute=not args.no_execute)
+    print(f"{result.pdf} and {result.code} written in {result.seconds:.0f} s")
+    if result.missing_characters:
+        print(f"warning: the PDF font lacks {', '.join(result.missing_characters)}", file=sys.stderr)
 
 
 def _train(args: argparse.Namespace) -> None:
@@ -177,7 +202,7 @@ def _resume(args: argparse.Namespace) -> None:
     _print_summary(resume(args.run_dir, progress=not args.no_progress))
 
 
-COMMANDS = {"train": _train, "resume": _resume, "evaluate": _evaluate, "render": _render}
+COMMANDS = {"train": _train, "resume": _resume, "evaluate": _evaluate, "render": _render, "report": _report}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -192,7 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
     except RuntimeError as exc:  # environment problems (no GL backend, numerical fault): one line too
-        if type(exc).__name__ not in ("RenderBackendError", "NumericalError"):
+        if type(exc).__name__ not in ("RenderBackendError", "NumericalError") and not str(exc).startswith(
+                ("cannot build the PDF", "xelatex failed")):
             raise
         print(f"error: {exc}", file=sys.stderr)
         return 1

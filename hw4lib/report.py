@@ -1,0 +1,219 @@
+"""Build the submission (handout "Rules"): one PDF with the proofs and figures, one .py with all code.
+
+``build_report`` executes every notebook headless, top to bottom, into
+``build/executed/``, joins them in handout order (1(a)-(c), 2.2 DDPG, 2.3 TD3,
+3 Survey) behind a title page carrying the student's statements from
+``report.toml``, and typesets the result with nbconvert's LaTeX exporter and
+xelatex. ``bundle.write_bundle`` writes the single-file code.
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime
+import re
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = ("01_monotonic_improvement.ipynb", "02_ddpg_hopper.ipynb", "03_td3_hopper.ipynb")
+SUBPROBLEMS = ("1a", "1b", "1c", "2.2", "2.3")
+SECTION_OF_NOTEBOOK = {NOTEBOOKS[0]: ("1a", "1b", "1c"), NOTEBOOKS[1]: ("2.2",), NOTEBOOKS[2]: ("2.3",)}
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+TEX_PACKAGES = {"xelatex": "texlive-xetex", "pandoc": "pandoc"}
+
+
+@dataclass(frozen=True)
+class StudentSettings:
+    """What only the student can write (``report.toml``); empty means 'not filled in yet'."""
+
+    name: str = ""
+    title: str = "Homework 4: Monotonic Policy Improvement, DDPG and TD3"
+    course: str = "6501 Reinforcement Learning (Spring 2024)"
+    collaboration: dict[str, str] = field(default_factory=dict)
+    llm_use: str = ""
+    survey: str = ""
+
+
+def placeholder(what: str) -> str:
+    return f"**[TO FILL IN — report.toml: {what}]**"
+
+
+def read_settings(path: str | Path) -> StudentSettings:
+    """Parse ``report.toml``; a malformed file or field is a one-line ``ValueError`` naming it."""
+    path = Path(path)
+    if not path.exists():
+        return StudentSettings()
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+    allowed = {"student": {"name", "title", "course"}, "collaboration": set(SUBPROBLEMS),
+               "llm": {"use"}, "survey": {"answer"}}
+    for section, values in data.items():
+        if section not in allowed:
+            raise ValueError(f"{path}: unknown section [{section}]; allowed: {', '.join(allowed)}")
+        if not isinstance(values, dict):
+            raise ValueError(f"{path}: {section} must be a [{section}] table")
+        for key, value in values.items():
+            if key not in allowed[section]:
+                raise ValueError(f"{path}: unknown field {section}.{key}; allowed: {', '.join(sorted(allowed[section]))}")
+            if not isinstance(value, str):
+                raise ValueError(f"{path}: {section}.{key} must be text in quotes, got {value!r}")
+    student = data.get("student", {})
+    defaults = StudentSettings()
+    return StudentSettings(name=student.get("name", "").strip(), title=student.get("title", defaults.title).strip(),
+                           course=student.get("course", defaults.course).strip(),
+                           collaboration={k: v.strip() for k, v in data.get("collaboration", {}).items()},
+                           llm_use=data.get("llm", {}).get("use", "").strip(),
+                           survey=data.get("survey", {}).get("answer", "").strip())
+
+
+def _label(key: str) -> str:
+    return f"{key[0]}({key[1]})" if key[0] == "1" else key
+
+
+def collaboration_markdown(settings: StudentSettings, keys: tuple[str, ...]) -> str:
+    lines = ["**Collaboration.**", ""]
+    for key in keys:
+        text = settings.collaboration.get(key, "") or placeholder(f'collaboration."{key}"')
+        lines.append(f"- {_label(key)}: {text}")
+    return "\n".join(lines)
+
+
+def _statements_latex(settings: StudentSettings) -> str:
+    from nbconvert.filters import escape_latex
+
+    def fill(text: str, what: str) -> str:
+        return escape_latex(text) if text else r"\textbf{[TO FILL IN --- report.toml: " + escape_latex(what) + "]}"
+
+    rows = [rf"{_label(k)} & {fill(settings.collaboration.get(k, ''), f'collaboration.{k}')} \\" for k in SUBPROBLEMS]
+    return "\n".join([r"\textbf{Collaboration, per sub-problem}\par\smallskip",
+                      r"\begin{tabular}{@{}lp{0.8\linewidth}@{}}", *rows, r"\end{tabular}\par\bigskip",
+                      r"\textbf{Use of language models}\par\smallskip", fill(settings.llm_use, "llm.use"), r"\par"])
+
+
+# ---- executing notebooks --------------------------------------------------------
+def execute_notebook(source: Path, target: Path, timeout: int = 1800):
+    """Run a notebook top to bottom in a fresh kernel, with the notebooks folder as cwd."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(source, as_version=4)
+    NotebookClient(nb, timeout=timeout, kernel_name="python3",
+                   resources={"metadata": {"path": str(source.parent)}}).execute()
+    target.parent.mkdir(parents=True, exist_ok=True)
+    nbformat.write(nb, target)
+    return nb
+
+
+def combine(notebooks: dict[str, object], settings: StudentSettings):
+    """One notebook in handout order: per-section collaboration notes, then the survey."""
+    import nbformat
+    from nbformat.v4 import new_markdown_cell, new_notebook
+
+    combined = new_notebook()
+    combined.metadata = copy.deepcopy(next(iter(notebooks.values())).metadata)
+    combined.metadata.update(title=f"{settings.title}", date=datetime.date.today().strftime("%B %d, %Y"),
+                             authors=[{"name": settings.name or "[TO FILL IN — report.toml: student.name]"}],
+                             hw4_statements_latex=_statements_latex(settings))
+    for name, nb in notebooks.items():
+        cells = list(nb.cells)
+        # the collaboration note goes right under the section's first heading
+        first = next((i for i, c in enumerate(cells) if c.cell_type == "markdown"), 0)
+        cells.insert(first + 1, new_markdown_cell(collaboration_markdown(settings, SECTION_OF_NOTEBOOK.get(name, ()))))
+        combined.cells.extend(cells)
+    combined.cells.append(new_markdown_cell("# 3 Survey\n\n" + (settings.survey or placeholder("survey.answer"))))
+    combined.cells.append(new_markdown_cell("# Use of language models\n\n" + (settings.llm_use or placeholder("llm.use"))))
+    nbformat.validate(combined)
+    return combined
+
+
+# ---- typesetting ----------------------------------------------------------------
+def missing_tex_tools() -> list[str]:
+    return [f"{tool} (Debian package {pkg})" for tool, pkg in TEX_PACKAGES.items() if shutil.which(tool) is None]
+
+
+def notebook_to_latex(nb, show_code: bool) -> tuple[str, dict]:
+    from nbconvert import LatexExporter
+    from nbconvert.preprocessors import TagRemovePreprocessor
+
+    exporter = LatexExporter(template_name="hw4report", extra_template_basedirs=[str(TEMPLATES)])
+    exporter.exclude_input = not show_code
+    exporter.exclude_input_prompt = exporter.exclude_output_prompt = True
+    tags = TagRemovePreprocessor(remove_input_tags={"hide-input"}, remove_cell_tags={"remove-cell"})
+    exporter.register_preprocessor(tags, enabled=True)
+    return exporter.from_notebook_node(nb, resources={"metadata": {"name": "hw4_report"}})
+
+
+def typeset(tex: str, resources: dict, out_pdf: Path) -> dict:
+    """xelatex twice (for the table of contents); returns the log's warnings that matter."""
+    missing = missing_tex_tools()
+    if missing:
+        raise RuntimeError(f"cannot build the PDF: missing {', '.join(missing)}; "
+                           "install with: sudo make system-deps")
+    work = out_pdf.parent / "latex"
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    (work / "hw4_report.tex").write_text(tex)
+    for name, data in resources.get("outputs", {}).items():
+        (work / name).write_bytes(data)
+    for _ in range(2):
+        proc = subprocess.run(["xelatex", "-interaction=nonstopmode", "-halt-on-error", "hw4_report.tex"],
+                              cwd=work, capture_output=True, text=True, errors="replace", timeout=600)
+        if proc.returncode != 0:
+            tail = "\n".join(proc.stdout.splitlines()[-25:])
+            raise RuntimeError(f"xelatex failed (full log: {work / 'hw4_report.log'}):\n{tail}")
+    log = (work / "hw4_report.log").read_text(errors="replace")
+    shutil.copyfile(work / "hw4_report.pdf", out_pdf)
+    return {"missing_characters": sorted(set(re.findall(r"Missing character: There is no (.+?) in font", log))),
+            "overfull_boxes": log.count("Overfull \\hbox")}
+
+
+@dataclass
+class ReportResult:
+    pdf: Path
+    code: Path
+    seconds: float
+    missing_characters: list[str]
+    overfull_boxes: int
+
+
+def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path = ROOT / "report.toml", *,
+                 show_code: bool = False, execute: bool = True, notebooks_dir: Path = ROOT / "notebooks",
+                 progress: bool = True) -> ReportResult:
+    """Execute the notebooks (or reuse ``build/executed`` with ``execute=False``), write the PDF and the .py."""
+    import nbformat
+
+    from .bundle import write_bundle
+
+    started = time.perf_counter()
+    out_dir = Path(out_dir)
+    settings = read_settings(settings_path)  # a bad report.toml stops before any work
+    if missing_tex_tools():
+        raise RuntimeError(f"cannot build the PDF: missing {', '.join(missing_tex_tools())}; "
+                           "install with: sudo make system-deps")
+    executed = {}
+    for name in NOTEBOOKS:
+        source, target = Path(notebooks_dir) / name, out_dir / "executed" / name
+        if execute or not target.exists():
+            if progress:
+                print(f"executing {name} ...", file=sys.stderr, flush=True)
+            t0 = time.perf_counter()
+            executed[name] = execute_notebook(source, target)
+            if progress:
+                print(f"  done in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+        else:
+            executed[name] = nbformat.read(target, as_version=4)
+    tex, resources = notebook_to_latex(combine(executed, settings), show_code)
+    pdf = out_dir / "hw4_report.pdf"
+    if progress:
+        print("typesetting the PDF ...", file=sys.stderr, flush=True)
+    checks = typeset(tex, resources, pdf)
+    code = write_bundle(out_dir / "hw4_submission.py")
+    return ReportResult(pdf=pdf, code=code, seconds=time.perf_counter() - started, **checks)
