@@ -232,12 +232,13 @@ def select_backend(preferred: str | None = None) -> str:
         reasons[name] = reason
 
     why = "; ".join(f"{name}: {reason}" for name, reason in reasons.items())
-    what = f"MUJOCO_GL={requested} does not work here" if requested else (
-        "no offscreen OpenGL backend works here"
-    )
     hint = _install_hint(candidates)
-    if requested:
-        hint += ", or unset MUJOCO_GL to try the other backend"
+    if requested is None:
+        what = "no offscreen OpenGL backend works here"
+    elif preferred:
+        what, hint = f"the {requested} backend does not work here", hint + ", or choose the other backend"
+    else:
+        what, hint = f"MUJOCO_GL={requested} does not work here", hint + ", or unset MUJOCO_GL to try the other backend"
     raise RenderBackendError(f"{what} ({why}); {hint}")
 
 
@@ -285,7 +286,7 @@ class OffscreenRenderer:
         model, data = getattr(base, "model", None), getattr(base, "data", None)
         if not isinstance(model, mujoco.MjModel) or not isinstance(data, mujoco.MjData):
             name = env.spec.id if getattr(env, "spec", None) else type(base).__name__
-            raise TypeError(f"{name} is not a MuJoCo env; only MuJoCo envs can be rendered here")
+            raise ValueError(f"{name} is not a MuJoCo env; only MuJoCo envs can be rendered here")
         self._mujoco, self._data = mujoco, data
 
         # The offscreen buffer must hold the frame; the model's default is 640x480.
@@ -372,18 +373,19 @@ def rollout_frames(
     max_steps: int = 1000,
     quality: bool = False,
     backend: str | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> Rollout:
     """Run one episode of a deterministic ``policy`` (obs -> action) and film it.
 
     The episode ends when the env terminates or truncates (Hopper-v5: 1000
     steps), or after ``max_steps`` steps. ``backend`` is passed to
-    ``select_backend``.
+    ``select_backend``, ``env_kwargs`` to ``gymnasium.make``.
     """
     chosen = select_backend(backend)
     import gymnasium as gym
 
     start = time.perf_counter()
-    env = gym.make(env_id)
+    env = gym.make(env_id, **(env_kwargs or {}))
     try:
         obs, _ = env.reset(seed=seed)
         # Pages of an np.empty buffer cost memory only once written, so the

@@ -257,6 +257,22 @@ def test_backend_cannot_change_after_mujoco_is_imported():
     assert "before anything imports mujoco" in message
 
 
+def test_mujoco_imported_without_a_backend_is_explained():
+    # What a notebook hits when it makes a Hopper env before rendering.
+    code = """
+    import gymnasium as gym
+    gym.make("Hopper-v5").close()
+    import hw4lib.render as R
+    try:
+        R.select_backend()
+    except R.RenderBackendError as err:
+        print(err)
+    """
+    proc = run_child(code, gl=None)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().startswith("mujoco was already imported with MUJOCO_GL unset (glfw")
+
+
 # --------------------------------------------------------------------------
 # Files and notebook output (no GL needed)
 # --------------------------------------------------------------------------
