@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ast
 import re
+import textwrap
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -19,7 +20,8 @@ EXCLUDED = {"__init__", "__main__", "bundle", "report"}
 HEADER = '''#!/usr/bin/env python3
 """Homework 4: all code in one file (generated from hw4lib by `make report`; do not edit).
 
-Sections, in dependency order: {modules}.
+Sections, in dependency order:
+{modules}.
 
     python hw4_submission.py --algo td3 --total-steps 2000        # train (the default command)
     python hw4_submission.py train --algo ddpg --env Hopper-v5 --total-steps 300000 --seed 0
@@ -128,7 +130,7 @@ def bundle_source(package_dir: Path = PACKAGE_DIR) -> str:
     """The text of the single-file submission."""
     order = module_order(package_dir)
     seen: dict[str, str] = {}
-    parts = [HEADER.format(modules=", ".join(order))]
+    parts = [HEADER.format(modules=textwrap.fill(", ".join(order), 88))]
     for name in order:
         text = (package_dir / f"{name}.py").read_text()
         for top in _top_level_names(ast.parse(text)):

@@ -52,13 +52,16 @@ class DDPGConfig:
     tau: float = _field(0.005, "target-network step τ: φ_tar ← τ φ + (1 - τ) φ_tar, in (0, 1]")
     actor_lr: float = _field(1e-3, "actor learning rate λ (Adam)")
     critic_lr: float = _field(1e-3, "critic learning rate η (Adam)")
-    exploration_noise: float = _field(0.1, "exploration noise σ: a_t = Π(μ(s_t) + N(0, σ² I)), in unit action space [-1, 1]")
+    exploration_noise: float = _field(
+        0.1, "exploration noise σ: a_t = Π(μ(s_t) + N(0, σ² I)), in unit action space [-1, 1]")
     buffer_size: int = _field(1_000_000, "replay buffer capacity N")
     batch_size: int = _field(256, "minibatch size M")
     hidden_sizes: tuple[int, ...] = _field((400, 300), "hidden layer widths of actor and critic")
-    learning_starts: int = _field(10_000, "deviation: uniform-random actions and no updates for this many env steps (handout: 0)")
+    learning_starts: int = _field(
+        10_000, "deviation: uniform-random actions and no updates for this many env steps (handout: 0)")
     behavior_actor: Literal["target", "online"] = _field(
-        "target", "deviation switch: 'target' explores with μ(s; θ_tar) as the handout, 'online' with μ(s; θ) as the papers")
+        "target",
+        "deviation switch: 'target' explores with μ(s; θ_tar) as the handout, 'online' with μ(s; θ) as the papers")
 
     def __post_init__(self) -> None:
         _check(isinstance(self.gamma, (int, float)) and 0.0 <= self.gamma < 1.0,
@@ -112,11 +115,13 @@ class TrainConfig:
     seed: int = _field(0, "seed of networks, buffer sampling, noise and the env")
     eval_every: int = _field(5_000, "evaluate deterministically every this many env steps")
     eval_episodes: int = _field(10, "episodes per deterministic evaluation (on a separate env)")
-    checkpoint_every: int = _field(20_000, "save a resumable checkpoint at the first episode end after every this many steps")
+    checkpoint_every: int = _field(
+        20_000, "save a resumable checkpoint at the first episode end after every this many steps")
     torch_threads: int = _field(1, "torch intra-op threads for this run")
 
     def __post_init__(self) -> None:
-        _check(isinstance(self.env_id, str) and self.env_id.strip() != "", f"env_id must be a non-empty string, got {self.env_id!r}")
+        _check(isinstance(self.env_id, str) and self.env_id.strip() != "",
+               f"env_id must be a non-empty string, got {self.env_id!r}")
         _positive_int("total_steps", self.total_steps)
         _check(isinstance(self.seed, int) and self.seed >= 0, f"seed must be an integer >= 0, got {self.seed!r}")
         _positive_int("eval_every", self.eval_every)

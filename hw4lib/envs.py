@@ -33,11 +33,13 @@ def make_env(env_id: str) -> gym.Env:
     try:
         env = gym.make(env_id)
     except (gym.error.Error, ModuleNotFoundError, ImportError, AttributeError, ValueError) as exc:
-        raise ValueError(f"cannot make env {env_id!r}: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ValueError(f"cannot make env {env_id!r}: {reason}") from None
     space = env.action_space
     if not isinstance(space, gym.spaces.Box):
         env.close()
-        raise ValueError(f"env {env_id!r} has a {type(space).__name__} action space; DDPG and TD3 need a continuous Box")
+        raise ValueError(f"env {env_id!r} has a {type(space).__name__} action space; "
+                         "DDPG and TD3 need a continuous Box")
     if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
         env.close()
         raise ValueError(f"env {env_id!r} has an unbounded action space; DDPG and TD3 need finite bounds")
@@ -65,4 +67,5 @@ class ActionScaler:
         return (self.low + 0.5 * (unit_action + 1.0) * (self.high - self.low)).astype(np.float32)
 
     def to_unit(self, env_action: np.ndarray) -> np.ndarray:
-        return (2.0 * (np.asarray(env_action, dtype=np.float64) - self.low) / (self.high - self.low) - 1.0).astype(np.float32)
+        unit = 2.0 * (np.asarray(env_action, dtype=np.float64) - self.low) / (self.high - self.low) - 1.0
+        return unit.astype(np.float32)

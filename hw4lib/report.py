@@ -62,7 +62,8 @@ def read_settings(path: str | Path) -> StudentSettings:
             raise ValueError(f"{path}: {section} must be a [{section}] table")
         for key, value in values.items():
             if key not in allowed[section]:
-                raise ValueError(f"{path}: unknown field {section}.{key}; allowed: {', '.join(sorted(allowed[section]))}")
+                names = ", ".join(sorted(allowed[section]))
+                raise ValueError(f"{path}: unknown field {section}.{key}; allowed: {names}")
             if not isinstance(value, str):
                 raise ValueError(f"{path}: {section}.{key} must be text in quotes, got {value!r}")
     student = data.get("student", {})
@@ -129,7 +130,8 @@ def combine(notebooks: dict[str, object], settings: StudentSettings):
         cells.insert(first + 1, new_markdown_cell(collaboration_markdown(settings, SECTION_OF_NOTEBOOK.get(name, ()))))
         combined.cells.extend(cells)
     combined.cells.append(new_markdown_cell("# 3 Survey\n\n" + (settings.survey or placeholder("survey.answer"))))
-    combined.cells.append(new_markdown_cell("# Use of language models\n\n" + (settings.llm_use or placeholder("llm.use"))))
+    llm_use = settings.llm_use or placeholder("llm.use")
+    combined.cells.append(new_markdown_cell("# Use of language models\n\n" + llm_use))
     nbformat.validate(combined)
     return combined
 

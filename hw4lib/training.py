@@ -178,8 +178,8 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> r
     last_eval = state.evaluations[-1][1] if state.evaluations else float("nan")
     last_return = state.episodes[-1][2] if state.episodes else float("nan")
     report = progress if callable(progress) else None
-    bar = tqdm(total=cfg.total_steps, initial=state.step, disable=not progress or report is not None, unit="step", dynamic_ncols=True,
-               desc=f"{agent_config.algo} seed {cfg.seed}", mininterval=0.5, smoothing=0.05)
+    bar = tqdm(total=cfg.total_steps, initial=state.step, disable=not progress or report is not None, unit="step",
+               dynamic_ncols=True, desc=f"{agent_config.algo} seed {cfg.seed}", mininterval=0.5, smoothing=0.05)
 
     def checkpoint(status: str) -> None:
         nonlocal started

@@ -92,7 +92,8 @@ def test_existing_run_refused_untouched_then_overwritten(tmp_path, capsys):
 
 def test_foreign_folder_is_never_used(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("mine")
-    for argv in (["train", *SMALL, "--run-dir", str(tmp_path)], ["train", *SMALL, "--run-dir", str(tmp_path), "--overwrite"]):
+    for extra in ([], ["--overwrite"]):
+        argv = ["train", *SMALL, "--run-dir", str(tmp_path), *extra]
         assert main(argv) == 2
         assert "holds no hw4lib run" in capsys.readouterr().err
     assert files_under(tmp_path) == [Path("notes.txt")]
