@@ -287,7 +287,7 @@ class OffscreenRenderer:
         if not isinstance(model, mujoco.MjModel) or not isinstance(data, mujoco.MjData):
             name = env.spec.id if getattr(env, "spec", None) else type(base).__name__
             raise ValueError(f"{name} is not a MuJoCo env; only MuJoCo envs can be rendered here")
-        self._mujoco, self._data = mujoco, data
+        self._data = data
 
         # The offscreen buffer must hold the frame; the model's default is 640x480.
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
@@ -389,8 +389,8 @@ def rollout_frames(
     try:
         obs, _ = env.reset(seed=seed)
         # Pages of an np.empty buffer cost memory only once written, so the
-        # unused tail of a short episode is free.
-        frames = np.empty((max_steps + 1, height, width, 3), dtype=np.uint8)
+        # unused tail of a short episode is free; beyond 1001 frames it grows.
+        frames = np.empty((min(max_steps, 1000) + 1, height, width, 3), dtype=np.uint8)
         episode_return, length = 0.0, 0
         with OffscreenRenderer(env, width, height, quality=quality) as renderer:
             renderer.render(out=frames[0])
@@ -399,6 +399,8 @@ def rollout_frames(
                 obs, reward, terminated, truncated, _ = env.step(action)
                 episode_return += float(reward)
                 length += 1
+                if length == len(frames):
+                    frames = np.concatenate([frames, np.empty_like(frames)])
                 renderer.render(out=frames[length])
                 if terminated or truncated:
                     break

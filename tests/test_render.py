@@ -217,25 +217,30 @@ def test_no_backend_gives_one_clear_line(no_gl_libraries):
     ],
     ids=["osmesa-missing", "egl-missing", "egl-without-mesa-driver"],
 )
-def test_missing_requested_backend_names_its_packages(gl, env_key, packages, no_gl_libraries):
-    env = no_gl_libraries if env_key == "libs" else {"__EGL_VENDOR_LIBRARY_FILENAMES": "/nonexistent.json"}
-    code = """
-    import sys
-    import hw4lib.render as R
-    try:
+def test_missing_requested_backend_names_its_packages(gl, env_key, packages, no_gl_libraries,
+                                                      monkeypatch, capfd):
+    # In this process: the probes are subprocesses anyway, and they inherit
+    # the broken environment set here. Whether this pytest process imported
+    # mujoco (other test files make envs) is beside the point.
+    monkeypatch.setattr(R, "_PROBED", {})
+    monkeypatch.setattr(R, "_mujoco_bound_backend", lambda: None)
+    monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
+    monkeypatch.setenv("MUJOCO_GL", gl)
+    if env_key == "libs":
+        monkeypatch.setenv("LD_LIBRARY_PATH", no_gl_libraries["LD_LIBRARY_PATH"])
+    else:
+        monkeypatch.setenv("__EGL_VENDOR_LIBRARY_FILENAMES", "/nonexistent.json")
+    with pytest.raises(R.RenderBackendError) as caught:
         R.select_backend()
-    except R.RenderBackendError as err:
-        print(err)
-        sys.exit(3)
-    """
-    proc = run_child(code, gl=gl, env=env)
-    assert proc.returncode == 3, (proc.stdout, proc.stderr)
-    assert proc.stderr == ""
-    lines = proc.stdout.strip().splitlines()
-    assert len(lines) == 1
-    assert lines[0].startswith(f"MUJOCO_GL={gl} does not work here ({gl}: ")
+    message = str(caught.value)
+    assert caught.value.__cause__ is None and caught.value.__context__ is None
+    assert "\n" not in message
+    assert message.startswith(f"MUJOCO_GL={gl} does not work here ({gl}: ")
     for package in packages:
-        assert package in lines[0]
+        assert package in message
+    assert os.environ["MUJOCO_GL"] == gl  # left as it was
+    out, err = capfd.readouterr()
+    assert out == err == ""  # no GL noise leaks from the probe
 
 
 def test_backend_cannot_change_after_mujoco_is_imported():
