@@ -30,6 +30,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import FuncFormatter
 
 from .config import field_help
 from .runs import CONFIG, Run, load_run
@@ -78,8 +79,9 @@ def load_runs(root: str | Path) -> list[Run]:
         return []
     if (root / CONFIG).exists():
         folders = [root]
-    else:
-        folders = sorted({p.parent for p in root.rglob(CONFIG)})
+    else:  # results/<algo>/seed*; deeper layouts are searched when there is none at the top
+        folders = [p for p in sorted(root.iterdir()) if (p / CONFIG).is_file()]
+        folders = folders or sorted({p.parent for p in root.rglob(CONFIG)})
     runs = [load_run(folder) for folder in folders]
     return sorted(runs, key=lambda r: (r.train_config.seed, str(r.run_dir)))
 
@@ -221,6 +223,12 @@ def _draw_reference(ax: Axes, x_max: float) -> None:
     container.lines[0].set_gid(_REFERENCE_GID)
 
 
+def _steps_label(x: float, _pos: int | None = None) -> str:
+    if abs(x) >= 1_000_000:
+        return f"{x / 1e6:g}M"
+    return f"{x / 1e3:g}k" if abs(x) >= 1000 else f"{x:g}"
+
+
 def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | None = None,
                      reference: bool = True, *, color: str | None = None, confidence: float = 0.95,
                      n_boot: int = 2000, rng: np.random.Generator | None = None) -> Axes:
@@ -240,7 +248,7 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
     color = color or f"C{len(previous)}"
     name = label or _algo_name(runs)
     episodes = runs[0].train_config.eval_episodes
-    fewer = " (fewer at the end)" if summary["seeds"].size and summary["seeds"].min() < len(runs) else ""
+    fewer = " (each step: the seeds evaluated there)" if summary["seeds"].size and summary["seeds"].min() < len(runs) else ""
     ax.plot(summary["step"], summary["mean"], color=color, lw=2.0, marker="o" if len(summary["step"]) < 3 else None,
             gid=_EVAL_MEAN_GID, label=f"{name}: mean of {len(runs)} seeds{fewer}")
     ax.fill_between(summary["step"], summary["low"], summary["high"], color=color, alpha=0.2, lw=0,
@@ -250,6 +258,7 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
                     and len(line.get_xdata()))
         _draw_reference(ax, x_max)
     ax.set_xlabel("environment steps")
+    ax.xaxis.set_major_formatter(FuncFormatter(_steps_label))
     ax.set_ylabel(f"evaluation return\n(deterministic μ(s; θ), mean of {episodes} episodes)")
     if not ax.get_title():
         ax.set_title(f"{name} on {runs[0].train_config.env_id}: deterministic evaluation")

@@ -1,0 +1,86 @@
+"""Execute the Hopper notebooks (02 DDPG, 03 TD3) headless on a smoke budget.
+
+``HW4_TRAIN_STEPS=600`` makes each notebook train a tiny fresh run into
+``build/notebook-runs/<algo>/`` instead of loading ``results/``, so the test
+does not depend on what ``results/`` holds. A second pass points
+``HW4_RESULTS`` at those runs and leaves ``HW4_TRAIN_STEPS`` unset: the
+notebook must load them and train nothing.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = ROOT / "notebooks"
+NAMES = {"ddpg": "02_ddpg_hopper.ipynb", "td3": "03_td3_hopper.ipynb"}
+SMOKE_STEPS = 600
+
+
+def execute(name: str, env: dict[str, str | None]) -> tuple[nbformat.NotebookNode, float]:
+    nb = nbformat.read(NOTEBOOKS / name, as_version=4)
+    with pytest.MonkeyPatch.context() as mp:  # the kernel inherits this process's environment
+        for key, value in env.items():
+            if value is None:
+                mp.delenv(key, raising=False)
+            else:
+                mp.setenv(key, value)
+        mp.delenv("MPLBACKEND", raising=False)  # keep ipykernel's inline backend: figures become outputs
+        start = time.perf_counter()
+        NotebookClient(nb, timeout=600, kernel_name="python3",
+                       resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()
+    return nb, time.perf_counter() - start
+
+
+def outputs(nb: nbformat.NotebookNode) -> list[dict]:
+    return [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+
+
+def text(nb: nbformat.NotebookNode) -> str:
+    return "".join(o.get("text", "") for o in outputs(nb) if o["output_type"] == "stream")
+
+
+def check_executed(nb: nbformat.NotebookNode) -> None:
+    outs = outputs(nb)
+    assert not [o for o in outs if o["output_type"] == "error"]
+    pngs = [o for o in outs if "image/png" in o.get("data", {})]
+    assert len(pngs) >= 3, f"expected two figures and a filmstrip, got {len(pngs)} PNG outputs"
+    videos = [o for o in outs if "<video" in o.get("data", {}).get("text/html", "")]
+    assert len(videos) == 1 and "image/png" in videos[0]["data"], "the video output must carry a PNG filmstrip too"
+    latex = [o["data"]["text/latex"] for o in outs if "text/latex" in o.get("data", {})]
+    assert len(latex) == 2 and all(r"\begin{tabular}" in t for t in latex)  # hyperparameters and results
+    assert "offscreen rendering backend:" in text(nb)
+
+
+@pytest.fixture(scope="module")
+def smoke() -> dict[str, tuple[nbformat.NotebookNode, float]]:
+    env = {"HW4_TRAIN_STEPS": str(SMOKE_STEPS), "HW4_TRAIN_SEEDS": None, "HW4_RESULTS": None}
+    return {algo: execute(name, env) for algo, name in NAMES.items()}  # DDPG first: TD3 compares with it
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", list(NAMES))
+def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(smoke, algo) -> None:
+    nb, seconds = smoke[algo]
+    check_executed(nb)
+    out = text(nb)
+    assert f"training {algo.upper()}: 1 seed(s) x {SMOKE_STEPS:,} steps" in out
+    assert f"{SMOKE_STEPS}/{SMOKE_STEPS} steps" in out
+    assert str(ROOT / "build" / "notebook-runs" / algo / "seed0") in out
+    assert seconds < 90, f"{NAMES[algo]} took {seconds:.0f} s on the smoke budget"
+    if algo == "td3":  # both smoke runs exist: the comparison figure is drawn
+        assert "DDPG: 1 seed(s), final evaluation return" in out
+
+
+@pytest.mark.slow
+def test_td3_notebook_loads_results_without_training(smoke) -> None:
+    nb, _ = execute(NAMES["td3"], {"HW4_TRAIN_STEPS": None, "HW4_RESULTS": str(ROOT / "build" / "notebook-runs")})
+    check_executed(nb)
+    out = text(nb)
+    assert f"loaded 1 run(s) from {ROOT / 'build' / 'notebook-runs' / 'td3'}" in out
+    assert "training TD3" not in out
