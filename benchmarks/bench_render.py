@@ -146,8 +146,9 @@ def main() -> None:
             if reason is not None:
                 rows.append({"backend": backend, "setting": setting, "unavailable": reason})
                 continue
-            rows.append(run_worker(["--worker", backend, setting, "--frames", str(args.frames),
-                                    "--size", str(args.size), "--seconds", str(args.seconds)], backend=backend, setting=setting))
+            argv = ["--worker", backend, setting, "--frames", str(args.frames),
+                    "--size", str(args.size), "--seconds", str(args.seconds)]
+            rows.append(run_worker(argv, backend=backend, setting=setting))
     working = [b for b in BACKENDS if probe_backend(b) is None]
     # The episode takes ~15 s on two idle cores; skip it when the CPUs are so
     # busy that it would push the run past 3 minutes.
