@@ -51,6 +51,7 @@ __all__ = [
     "plot_training_returns",
     "results_table",
     "table_markdown",
+    "trained_so_far",
 ]
 
 TD3_PAPER_HOPPER: tuple[tuple[int, float, float | None], ...] = (
@@ -335,11 +336,11 @@ def _tabular(header: Sequence[str], cells: Sequence[Sequence[str]], *, latex_hea
     body += [" & ".join(row) + r" \\" for row in latex_cells]
     body += [r"\hline", r"\end{tabular}", r"\end{adjustbox}", r"\end{center}"]
     if caption:
-        body.append(r"\par\noindent " + _latex_escape(caption))
+        body.append(r"{\small\noindent " + _latex_escape(caption) + r"\par}")
     return Table(markdown, "\n".join(body))
 
 
-def _trained(run: Run) -> tuple[int, float]:
+def trained_so_far(run: Run) -> tuple[int, float]:
     """Env steps and wall seconds trained so far: the largest of metadata.json and the
     CSVs' last rows (a live run's metadata lags until its next checkpoint)."""
     steps = [float(run.metadata.get("step", 0) or 0)]
@@ -370,7 +371,7 @@ def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episod
         ev = run.evaluations
         has_eval = len(ev["step"]) > 0
         reached = np.flatnonzero(np.asarray(ev["mean_return"]) >= threshold) if has_eval else np.array([], int)
-        total_steps, wall = _trained(run)
+        total_steps, wall = trained_so_far(run)
         returns = np.asarray(run.episodes["return"], dtype=float)
         rows.append({
             "seed": run.train_config.seed,
@@ -424,9 +425,9 @@ def _cell(value: Any, kind: str) -> str:
 
 
 _COLUMNS = (("seed", "seed", "text"), ("final_step", "last eval step", "steps"),
-            ("final_return", "final eval return", "return"), ("training_return", "last 10 training episodes", "return"),
-            ("steps_to_threshold", "steps to ≥ {t:g}", "steps_to"), ("time_to_threshold", "wall time to ≥ {t:g}", "time_to"),
-            ("total_steps", "steps trained", "steps"), ("wall_time", "wall time", "time"))
+            ("final_return", "final eval return", "return"), ("training_return", "train return (last 10)", "return"),
+            ("steps_to_threshold", "steps to ≥ {t:g}", "steps_to"), ("time_to_threshold", "time to ≥ {t:g}", "time_to"),
+            ("total_steps", "steps", "steps"), ("wall_time", "wall time", "time"))
 
 
 def _table_cells(rows: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[list[str]]]:
@@ -457,8 +458,10 @@ def table_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
 def display_table(rows: Sequence[Mapping[str, Any]]) -> Table:
     """``results_table`` rows for a notebook: markdown in Jupyter, a LaTeX tabular in the PDF."""
     header, cells = _table_cells(rows)
-    caption = ("Final eval return: mean of the deterministic evaluation episodes at the last evaluation. "
-               "Mean ± sample std over seeds; the threshold columns average the seeds that reached it.")
+    caption = ("Final eval return: mean of the deterministic episodes of the last evaluation; train return: "
+               "mean of the last 10 training episodes (with noise); steps and time to the threshold: first "
+               "evaluation at or above it. Last row: mean ± sample std over seeds (threshold columns: over the "
+               "seeds that reached it).")
     return _tabular(header, cells, caption=caption)
 
 
