@@ -8,12 +8,14 @@ STAMP  := $(VENV)/.installed
 GL_PACKAGES  := libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6
 TEX_PACKAGES := pandoc texlive-xetex texlive-fonts-recommended texlive-plain-generic fonts-dejavu-core poppler-utils
 
-.PHONY: help venv test system-deps proofs clean-venv
+.PHONY: help venv test system-deps proofs report train clean-venv
 
 help:
 	@echo "make test         set up .venv from requirements.txt if needed, then run the test suite"
 	@echo "make system-deps  apt-get install the GL and TeX packages (needs root or sudo)"
 	@echo "make proofs       build build/proofs.pdf from proofs/problem1.md"
+	@echo "make report       set up everything, execute the notebooks, write build/hw4_report.pdf + build/hw4_submission.py"
+	@echo "make train        the reference runs in results/ (resumable: run it again after a stop)"
 	@echo "make venv         only set up .venv"
 
 $(STAMP): requirements.txt pyproject.toml
@@ -28,11 +30,29 @@ venv: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -q
 
+# Installs only what is missing; as root or with sudo, else prints the command to run.
 system-deps:
-	@if [ "$$(id -u)" = 0 ]; then SUDO=; elif command -v sudo >/dev/null; then SUDO=sudo; else \
-	  echo "run as root: apt-get install -y --no-install-recommends $(GL_PACKAGES) $(TEX_PACKAGES)"; exit 1; fi; \
-	$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends \
-	  $(GL_PACKAGES) $(TEX_PACKAGES) >/dev/null
+	@missing=$$(for p in $(GL_PACKAGES) $(TEX_PACKAGES); do \
+	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
+	if [ -z "$$missing" ]; then echo "system packages: all present"; exit 0; fi; \
+	if [ "$$(id -u)" = 0 ]; then SUDO=; elif command -v sudo >/dev/null; then SUDO=sudo; else \
+	  echo "missing Debian packages; run: sudo apt-get install -y --no-install-recommends" $$missing; exit 1; fi; \
+	echo "installing:" $$missing; \
+	$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq \
+	  --no-install-recommends $$missing >/dev/null
+
+report: $(STAMP) system-deps
+	$(PY) -m hw4lib report $(REPORT_FLAGS)
+
+# Reference runs: shipped defaults, SEEDS in parallel on WORKERS processes.
+SEEDS   ?= 0 1 2 3 4
+WORKERS ?= 2
+STEPS   ?= 300000
+train: $(STAMP)
+	$(PY) -m hw4lib train --algo td3 --env Hopper-v5 --total-steps $(STEPS) --seeds $(SEEDS) \
+	  --workers $(WORKERS) --resume --run-dir results/td3
+	$(PY) -m hw4lib train --algo ddpg --env Hopper-v5 --total-steps $(STEPS) --seeds $(SEEDS) \
+	  --workers $(WORKERS) --resume --run-dir results/ddpg
 
 proofs: $(STAMP)
 	$(PY) proofs/build.py --out build/proofs.pdf

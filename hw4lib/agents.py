@@ -90,7 +90,7 @@ class DDPG:
         return y
 
     def critic_loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        """Σ_ℓ (1/M) Σ_j (Q(s_j, a_j; φ_ℓ) - y_j)²; each critic's gradient is its own MSE's."""
+        """Σ_l (1/M) Σ_j (Q(s_j, a_j; φ_l) - y_j)² over the critics l; each one's gradient is its own MSE's."""
         y = self.td_target(batch)
         q = self.critic(batch.obs, batch.action)  # (K, M)
         assert q.shape == (self.num_critics, y.shape[0]), q.shape
@@ -152,7 +152,7 @@ class TD3(DDPG):
         return (mu + noise.clamp(-self.config.noise_clip, self.config.noise_clip)).clamp(-1.0, 1.0)
 
     def target_q(self, next_obs: torch.Tensor, next_action: torch.Tensor) -> torch.Tensor:
-        """min_ℓ Q(s'_j, a'_j; φ_tar,ℓ) (Eq. 5)."""
+        """min over l = 1, 2 of Q(s'_j, a'_j; φ_tar,l): the smaller of the two target critics (Eq. 5)."""
         return self.critic_target(next_obs, next_action).min(dim=0).values
 
     def actor_update_due(self) -> bool:

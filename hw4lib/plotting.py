@@ -249,7 +249,8 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
     color = color or f"C{len(previous)}"
     name = label or _algo_name(runs)
     episodes = runs[0].train_config.eval_episodes
-    fewer = " (each step: the seeds evaluated there)" if summary["seeds"].size and summary["seeds"].min() < len(runs) else ""
+    some_missing = summary["seeds"].size and summary["seeds"].min() < len(runs)
+    fewer = " (each step: the seeds evaluated there)" if some_missing else ""
     ax.plot(summary["step"], summary["mean"], color=color, lw=2.0, marker="o" if len(summary["step"]) < 3 else None,
             gid=_EVAL_MEAN_GID, label=f"{name}: mean of {len(runs)} seeds{fewer}")
     ax.fill_between(summary["step"], summary["low"], summary["high"], color=color, alpha=0.2, lw=0,
@@ -426,7 +427,8 @@ def _cell(value: Any, kind: str) -> str:
 
 _COLUMNS = (("seed", "seed", "text"), ("final_step", "last eval step", "steps"),
             ("final_return", "final eval return", "return"), ("training_return", "train return (last 10)", "return"),
-            ("steps_to_threshold", "steps to ≥ {t:g}", "steps_to"), ("time_to_threshold", "time to ≥ {t:g}", "time_to"),
+            ("steps_to_threshold", "steps to ≥ {t:g}", "steps_to"),
+            ("time_to_threshold", "time to ≥ {t:g}", "time_to"),
             ("total_steps", "steps", "steps"), ("wall_time", "wall time", "time"))
 
 

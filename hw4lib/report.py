@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import datetime
+import os
 import re
 import shutil
 import subprocess
@@ -106,8 +107,13 @@ def execute_notebook(source: Path, target: Path, timeout: int = 1800):
     from nbclient import NotebookClient
 
     nb = nbformat.read(source, as_version=4)
-    NotebookClient(nb, timeout=timeout, kernel_name="python3",
-                   resources={"metadata": {"path": str(source.parent)}}).execute()
+    backend = os.environ.pop("MPLBACKEND", None)  # the kernel must keep the inline backend, or figures vanish
+    try:
+        NotebookClient(nb, timeout=timeout, kernel_name="python3",
+                       resources={"metadata": {"path": str(source.parent)}}).execute()
+    finally:
+        if backend is not None:
+            os.environ["MPLBACKEND"] = backend
     target.parent.mkdir(parents=True, exist_ok=True)
     nbformat.write(nb, target)
     return nb

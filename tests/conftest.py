@@ -16,3 +16,39 @@ def tiny_td3():
 
     spec = EnvSpec("none", obs_dim=3, act_dim=2, action_low=(-1.0, -2.0), action_high=(1.0, 2.0))
     return make_agent(spec, TD3Config(hidden_sizes=(16, 16), batch_size=8, buffer_size=100), seed=0)
+
+
+# a tiny fresh training run inside the Hopper notebooks, whatever results/ holds; None: unset for the kernel
+SMOKE_ENV = {"HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": None, "HW4_RESULTS": None}
+
+
+@pytest.fixture(scope="session")
+def executed_notebooks(tmp_path_factory):
+    """Every notebook executed once, headless, with the smoke budget: (build dir, {name: (notebook, seconds)}).
+
+    Shared by the notebook tests and the report test, which reuses them with ``execute=False``."""
+    import os
+    import time
+
+    from hw4lib.report import NOTEBOOKS, execute_notebook
+
+    out_dir = tmp_path_factory.mktemp("report-build")
+    saved = {k: os.environ.get(k) for k in SMOKE_ENV}
+    for k, v in SMOKE_ENV.items():  # the kernels inherit the environment
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+    try:
+        notebooks = {}
+        for name in NOTEBOOKS:
+            start = time.perf_counter()
+            nb = execute_notebook(ROOT / "notebooks" / name, out_dir / "executed" / name)
+            notebooks[name] = (nb, time.perf_counter() - start)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return out_dir, notebooks

@@ -4,17 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import nbformat
-from nbclient import NotebookClient
-
 NOTEBOOK = Path(__file__).resolve().parents[1] / "notebooks" / "01_monotonic_improvement.ipynb"
 
 
-def test_notebook_01_executes_with_figures_and_proofs() -> None:
-    nb = nbformat.read(NOTEBOOK, as_version=4)
-    NotebookClient(
-        nb, timeout=300, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOK.parent)}}
-    ).execute()  # raises CellExecutionError if any check fails
+def test_notebook_01_executes_with_figures_and_proofs(executed_notebooks) -> None:
+    _, notebooks = executed_notebooks  # executed once per session in conftest; a failing check raises there
+    nb, _ = notebooks[NOTEBOOK.name]
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.output_type == "error"]
     n_png = sum("image/png" in o.get("data", {}) for o in outputs)

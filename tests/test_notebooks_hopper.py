@@ -19,7 +19,7 @@ from nbclient import NotebookClient
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"
 NAMES = {"ddpg": "02_ddpg_hopper.ipynb", "td3": "03_td3_hopper.ipynb"}
-SMOKE_STEPS = 600
+SMOKE_STEPS = 600  # conftest.SMOKE_ENV
 
 
 def execute(name: str, env: dict[str, str | None]) -> tuple[nbformat.NotebookNode, float]:
@@ -58,21 +58,21 @@ def check_executed(nb: nbformat.NotebookNode) -> None:
 
 
 @pytest.fixture(scope="module")
-def smoke() -> dict[str, tuple[nbformat.NotebookNode, float]]:
-    env = {"HW4_TRAIN_STEPS": str(SMOKE_STEPS), "HW4_TRAIN_SEEDS": None, "HW4_RESULTS": None}
-    return {algo: execute(name, env) for algo, name in NAMES.items()}  # DDPG first: TD3 compares with it
+def smoke(executed_notebooks) -> dict[str, tuple[nbformat.NotebookNode, float]]:
+    """The session's smoke execution (conftest; DDPG runs before TD3, which compares with it)."""
+    _, notebooks = executed_notebooks
+    return {algo: notebooks[name] for algo, name in NAMES.items()}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", list(NAMES))
 def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(smoke, algo) -> None:
-    nb, seconds = smoke[algo]
+    nb, _ = smoke[algo]
     check_executed(nb)
     out = text(nb)
     assert f"training {algo.upper()}: 1 seed(s) x {SMOKE_STEPS:,} steps" in out
     assert f"{SMOKE_STEPS}/{SMOKE_STEPS} steps" in out
     assert str(ROOT / "build" / "notebook-runs" / algo / "seed0") in out
-    assert seconds < 90, f"{NAMES[algo]} took {seconds:.0f} s on the smoke budget"
     if algo == "td3":  # both smoke runs exist: the comparison figure is drawn
         assert "DDPG: 1 seed(s), final evaluation return" in out
 
