@@ -52,6 +52,8 @@ __all__ = [
     "results_table",
     "table_markdown",
     "trained_so_far",
+    "up_to",
+    "window_mean",
 ]
 
 TD3_PAPER_HOPPER: tuple[tuple[int, float, float | None], ...] = (
@@ -527,3 +529,26 @@ def hyperparameter_table(run: Run) -> Table:
 def final_returns(runs: Sequence[Run]) -> np.ndarray:
     """The last evaluation's mean return of each run that has one (for goal checks in notebooks)."""
     return np.array([r.evaluations["mean_return"][-1] for r in runs if len(r.evaluations["step"])], dtype=float)
+
+
+def up_to(run: Run, step: int) -> Run:
+    """The run as it stood at env step ``step``: episodes and evaluations after it dropped.
+
+    For comparing runs of different lengths at the same budget (an ablation arm
+    trained for 100k steps against reference runs of 150k)."""
+    from dataclasses import replace
+
+    def keep(table: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+        return {k: [x for x, m in zip(v, mask) if m] if isinstance(v, list) else v[mask] for k, v in table.items()}
+
+    return replace(run, episodes=keep(run.episodes, run.episodes["step"] <= step),
+                   evaluations=keep(run.evaluations, run.evaluations["step"] <= step))
+
+
+def window_mean(run: Run, last_step: int, evaluations: int = 3) -> float:
+    """Mean deterministic return of the last ``evaluations`` evaluations at or before ``last_step``:
+    one number per seed that a single lucky or unlucky evaluation moves less."""
+    ev = up_to(run, last_step).evaluations["mean_return"]
+    if len(ev) == 0:
+        raise ValueError(f"{run.run_dir} has no evaluation at or before step {last_step}")
+    return float(np.mean(ev[-evaluations:]))
