@@ -224,3 +224,18 @@ def test_markdown_and_latex_reprs(runs, tmp_path) -> None:
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout[-2000:]
     assert "Missing character" not in (tmp_path / "tables.log").read_text()
+
+
+def test_up_to_and_window_mean_cut_the_run_at_a_step(runs) -> None:
+    run = runs[0]
+    cut = int(run.evaluations["step"][1])  # keep the first two evaluations
+    early = plotting.up_to(run, cut)
+    assert early.evaluations["step"].tolist() == run.evaluations["step"][:2].tolist()
+    assert len(early.evaluations["returns"]) == 2
+    assert early.episodes["step"].max() <= cut
+    assert len(early.episodes["step"]) == int((run.episodes["step"] <= cut).sum())
+    expected = float(np.mean(run.evaluations["mean_return"][:2]))
+    assert plotting.window_mean(run, cut, evaluations=3) == pytest.approx(expected)
+    assert plotting.window_mean(run, cut, evaluations=1) == pytest.approx(run.evaluations["mean_return"][1])
+    with pytest.raises(ValueError, match="no evaluation at or before step 0"):
+        plotting.window_mean(run, 0)
