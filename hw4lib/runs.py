@@ -19,6 +19,7 @@ import csv
 import io
 import json
 import os
+import sys
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -134,10 +135,14 @@ def load_checkpoint(run_dir: Path) -> dict[str, Any]:
         if not path.exists():
             continue
         try:
-            return _load_trusted(path)
+            state = _load_trusted(path)
         except Exception as exc:  # damaged or untrusted: say so, try the older one
             first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             errors.append(f"{name}: {first_line[:200]}")
+            continue
+        if errors:
+            print(f"warning: {errors[0]}; using {name} instead", file=sys.stderr)
+        return state
     if errors:
         raise RunFolderError(f"no usable checkpoint in {run_dir} ({'; '.join(errors)})")
     raise RunFolderError(f"no checkpoint in {run_dir}; nothing to resume")

@@ -75,7 +75,7 @@ def small(run_dir, total=600, **agent):
                              checkpoint_every=200), run_dir, progress=False)
 
 
-def test_truncated_checkpoint_falls_back_to_previous(tmp_path):
+def test_truncated_checkpoint_falls_back_to_previous(tmp_path, capsys):
     run_dir = tmp_path / "run"
     small(run_dir)
     good_previous = load_checkpoint(run_dir)  # sanity: loads
@@ -83,6 +83,7 @@ def test_truncated_checkpoint_falls_back_to_previous(tmp_path):
     (run_dir / "checkpoint.pt").write_bytes(data[: len(data) // 3])
     state = load_checkpoint(run_dir)
     assert state["state"]["step"] < good_previous["state"]["step"]  # the older one
+    assert "warning: checkpoint.pt: " in capsys.readouterr().err  # and it says so
     (run_dir / "checkpoint.prev.pt").write_bytes(b"garbage")
     with pytest.raises(RunFolderError, match="no usable checkpoint .*checkpoint.pt: .*checkpoint.prev.pt: "):
         load_checkpoint(run_dir)
