@@ -8,6 +8,7 @@ that was never stopped.
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import platform
@@ -164,12 +165,9 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> r
         state = LoopState(**resume_from["state"])
         env.unwrapped.np_random.bit_generator.state = resume_from["env_rng"]
         obs, _ = env.reset()  # checkpoints sit at episode ends: the next episode starts here
-        # the CSVs may hold rows written after the checkpoint: the checkpoint's records win
-        runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, state.episodes)
-        runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, state.evaluations)
-    else:  # a fresh start, also after a stop before the first checkpoint: no stale rows
-        runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, [])
-        runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, [])
+    # rows appended after the last checkpoint (or, on a fresh start, by a run stopped before its
+    # first checkpoint) are dropped: the CSVs restart from the checkpoint's records
+    _write_records(run_dir, state)
 
     seeds = evaluation_seeds(cfg.seed, cfg.eval_episodes)
     started = time.perf_counter()
@@ -185,8 +183,7 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> r
         nonlocal started
         _check_parameters(agent, state.step)  # never save a checkpoint that cannot be resumed
         state.wall_time, started = wall(), time.perf_counter()  # wall time now counts from here
-        runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, state.episodes)
-        runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, state.evaluations)
+        _write_records(run_dir, state)
         runs.save_checkpoint(run_dir, {"agent": agent.state_dict(), "buffer": buffer.state_dict(),
                                        "warmup_rng": warmup_rng.bit_generator.state,
                                        "env_rng": env.unwrapped.np_random.bit_generator.state,
@@ -259,6 +256,11 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> r
     return runs.load_run(run_dir)
 
 
+def _write_records(run_dir: Path, state: LoopState) -> None:
+    runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, state.episodes)
+    runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, state.evaluations)
+
+
 def _check_parameters(agent: DDPG, step: int) -> None:
     for name, module in (("actor", agent.actor), ("critic", agent.critic)):
         if not all(torch.isfinite(p).all() for p in module.parameters()):
@@ -266,8 +268,6 @@ def _check_parameters(agent: DDPG, step: int) -> None:
 
 
 def _final_weights(agent: DDPG) -> bytes:
-    import io
-
     buffer = io.BytesIO()
     torch.save({"actor": agent.actor.state_dict(), "critic": agent.critic.state_dict()}, buffer)
     return buffer.getvalue()
