@@ -97,6 +97,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=["egl", "osmesa"], default=None,
                    help="OpenGL backend (default: MUJOCO_GL if set, else EGL, then OSMesa)")
     p.add_argument("--quality", action="store_true", help="shadows and reflections on (about 4x slower)")
+    p = sub.add_parser("summary", help="tables and the DDPG-vs-TD3 figure of a results folder",
+                       description="Print the per-seed results table of <root>/ddpg and <root>/td3 as markdown "
+                                   "and write the comparison figure (the README's numbers come from here).")
+    p.add_argument("root", type=Path, nargs="?", default=Path("results"), help="folder with ddpg/ and td3/")
+    p.add_argument("--figure", type=Path, default=None, help="PNG to write (default: <root>/hopper.png)")
+    p.add_argument("--threshold", type=float, default=1500.0, help="return to reach (default: 1500)")
+
     p = sub.add_parser("report", help="build the submission: the PDF and the single .py",
                        description="Execute every notebook headless, join them in handout order behind a title "
                                    "page with the statements from report.toml, and write build/hw4_report.pdf "
@@ -109,6 +116,25 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reuse notebooks already executed into <out-dir>/executed")
     p.add_argument("--code-only", action="store_true", help="only write the single-file .py")
     return parser
+
+
+def _summary(args: argparse.Namespace) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")  # a script, not a notebook: no display needed
+    from . import plotting
+
+    groups = {name.upper(): plotting.load_runs(args.root / name) for name in ("ddpg", "td3")}
+    groups = {name: runs for name, runs in groups.items() if runs}
+    if not groups:
+        raise ValueError(f"no run folders under {args.root / 'ddpg'} or {args.root / 'td3'}")
+    for name, runs in groups.items():
+        print(f"### {name} ({len(runs)} seeds)\n")
+        print(plotting.table_markdown(plotting.results_table(runs, threshold=args.threshold)))
+        print()
+    figure = args.figure or args.root / "hopper.png"
+    plotting.compare_algorithms(groups).savefig(figure, dpi=110)
+    print(f"figure: {figure}")
 
 
 def _report(args: argparse.Namespace) -> None:
@@ -202,7 +228,8 @@ def _resume(args: argparse.Namespace) -> None:
     _print_summary(resume(args.run_dir, progress=not args.no_progress))
 
 
-COMMANDS = {"train": _train, "resume": _resume, "evaluate": _evaluate, "render": _render, "report": _report}
+COMMANDS = {"train": _train, "resume": _resume, "evaluate": _evaluate, "render": _render, "report": _report,
+            "summary": _summary}
 
 
 def main(argv: list[str] | None = None) -> int:
