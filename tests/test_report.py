@@ -57,7 +57,7 @@ def test_pdf_has_every_section_figures_and_statements(executed_notebooks, tmp_pa
     assert not re.search(r"\$[^$\n]{1,80}\$", text), "raw $...$ math left in the PDF"
     images = subprocess.run(["pdfimages", "-list", str(result.pdf)], capture_output=True, text=True, check=True)
     n_images = len(images.stdout.splitlines()) - 2  # two header lines
-    n_png = sum("image/png" in o.get("data", {}) for nb in notebooks.values()
+    n_png = sum("image/png" in o.get("data", {}) for nb, _ in notebooks.values()
                 for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
     assert n_images >= n_png >= 8, (n_images, n_png)
     assert result.code.exists()
