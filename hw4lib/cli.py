@@ -82,7 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Roll out μ(s; θ) without exploration noise and print mean ± std return.")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--episodes", type=int, default=10, help="episodes to run (default: 10)")
-    p.add_argument("--seed", type=int, default=12345, help="seed of the first episode's start state (default: 12345)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the first episode's start state, then seed+1, ... (default: the run's own "
+                        "evaluation start states, so the numbers match evaluations.csv)")
 
     p = sub.add_parser("render", help="write an mp4 and a filmstrip PNG of a trained run",
                        description="Roll out a trained agent offscreen (EGL or OSMesa) and write an h264 mp4 "
@@ -193,17 +195,26 @@ def _evaluate(args: argparse.Namespace) -> None:
 
     from .envs import make_env
     from .runs import load_agent, read_train_config
-    from .training import evaluate
+    from .training import evaluate, evaluation_seeds
 
     if args.episodes <= 0:
         raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
+    import torch
+
     agent = load_agent(args.run_dir)
-    env = make_env(read_train_config(args.run_dir).env_id)
+    cfg = read_train_config(args.run_dir)
+    # the run's thread count: another float summation order changes long episodes (chaotic dynamics)
+    torch.set_num_threads(cfg.torch_threads)
+    if args.seed is None:
+        seeds = evaluation_seeds(cfg.seed, args.episodes)
+    else:
+        seeds = [args.seed + i for i in range(args.episodes)]
+    env = make_env(cfg.env_id)
     try:
-        returns = evaluate(agent, env, [args.seed + i for i in range(args.episodes)])
+        returns = evaluate(agent, env, seeds)
     finally:
         env.close()
-    print(f"{args.run_dir}: deterministic return over {args.episodes} episodes: "
+    print(f"{args.run_dir}: deterministic return over {args.episodes} episode(s): "
           f"{np.mean(returns):.1f} ± {np.std(returns):.1f} (min {np.min(returns):.1f}, max {np.max(returns):.1f})")
 
 
@@ -213,7 +224,11 @@ def _render(args: argparse.Namespace) -> None:
             raise ValueError(f"--{name} must be a positive integer, got {getattr(args, name)}")
     from .runs import read_train_config
 
-    read_train_config(args.run_dir)  # a missing or foreign folder is refused before any GL work
+    import torch
+
+    # a missing or foreign folder is refused before any GL work; the run's thread count keeps the film
+    # identical to its logged evaluations (another float summation order changes long episodes)
+    torch.set_num_threads(read_train_config(args.run_dir).torch_threads)
     from .render import render_run  # chooses the GL backend before MuJoCo is imported
 
     results = render_run(args.run_dir, args.out, episodes=args.episodes, seed=args.seed, width=args.width,

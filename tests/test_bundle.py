@@ -43,4 +43,4 @@ def test_bundle_trains_and_evaluates_with_hw4lib_hidden(tmp_path):
     out = subprocess.run([sys.executable, "-c", HIDE_HW4LIB, str(script), "evaluate", str(run_dir), "--episodes", "2"],
                          capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
-    assert "deterministic return over 2 episodes" in out.stdout
+    assert "deterministic return over 2 episode(s)" in out.stdout

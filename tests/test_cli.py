@@ -24,10 +24,15 @@ def test_train_then_evaluate_through_python_dash_m(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "final evaluation" in out.stdout
     assert (run_dir / "final.pt").exists()
-    out = subprocess.run([sys.executable, "-m", "hw4lib", "evaluate", str(run_dir), "--episodes", "2"],
+    out = subprocess.run([sys.executable, "-m", "hw4lib", "evaluate", str(run_dir), "--episodes", "1"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert "deterministic return over 2 episodes" in out.stdout
+    assert "deterministic return over 1 episode(s)" in out.stdout
+    # by default the run's own evaluation start states and threads: the logged final evaluation, exactly
+    from hw4lib import load_run
+
+    final = load_run(run_dir).evaluations["mean_return"][-1]
+    assert f"episodes: {final:.1f} ± 0.0" in out.stdout, (final, out.stdout)
 
 
 def test_help_lists_every_config_field_with_its_default(capsys):
