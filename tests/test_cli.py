@@ -32,7 +32,7 @@ def test_train_then_evaluate_through_python_dash_m(tmp_path):
     from hw4lib import load_run
 
     final = load_run(run_dir).evaluations["mean_return"][-1]
-    assert f"episodes: {final:.1f} ± 0.0" in out.stdout, (final, out.stdout)
+    assert f"episode(s): {final:.1f} ± 0.0" in out.stdout, (final, out.stdout)
 
 
 def test_help_lists_every_config_field_with_its_default(capsys):
