@@ -99,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=["egl", "osmesa"], default=None,
                    help="OpenGL backend (default: MUJOCO_GL if set, else EGL, then OSMesa)")
     p.add_argument("--quality", action="store_true", help="shadows and reflections on (about 4x slower)")
+
     p = sub.add_parser("summary", help="tables and the DDPG-vs-TD3 figure of a results folder",
                        description="Print the per-seed results table of <root>/ddpg and <root>/td3 as markdown "
                                    "and write the comparison figure (the README's numbers come from here).")
