@@ -6,7 +6,8 @@ STAMP  := $(VENV)/.installed
 
 # Debian packages: offscreen GL for videos, TeX for the PDFs, poppler for PDF checks.
 GL_PACKAGES  := libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6
-TEX_PACKAGES := pandoc texlive-xetex texlive-fonts-recommended texlive-plain-generic fonts-dejavu-core poppler-utils
+TEX_PACKAGES := pandoc texlive-xetex texlive-fonts-recommended texlive-plain-generic fonts-dejavu-core \
+                fonts-dejavu-extra poppler-utils
 
 .PHONY: help venv test system-deps proofs report train clean-venv
 
