@@ -191,21 +191,30 @@ def _print_summary(run) -> None:
               f"{ev['mean_return'][-1]:.1f} ± {ev['std_return'][-1]:.1f} at step {int(ev['step'][-1])}")
 
 
+def _replay_settings(run_dir: Path) -> TrainConfig:
+    """The run's TrainConfig, with torch set to the run's thread count: another float summation order
+    changes long Hopper episodes (chaotic dynamics), and a replay would not match evaluations.csv.
+    A missing or foreign folder is refused here, before any env or GL work."""
+    import torch
+
+    from .runs import read_train_config
+
+    cfg = read_train_config(run_dir)
+    torch.set_num_threads(cfg.torch_threads)
+    return cfg
+
+
 def _evaluate(args: argparse.Namespace) -> None:
     import numpy as np
 
     from .envs import make_env
-    from .runs import load_agent, read_train_config
+    from .runs import load_agent
     from .training import evaluate, evaluation_seeds
 
     if args.episodes <= 0:
         raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
-    import torch
-
+    cfg = _replay_settings(args.run_dir)
     agent = load_agent(args.run_dir)
-    cfg = read_train_config(args.run_dir)
-    # the run's thread count: another float summation order changes long episodes (chaotic dynamics)
-    torch.set_num_threads(cfg.torch_threads)
     if args.seed is None:
         seeds = evaluation_seeds(cfg.seed, args.episodes)
     else:
@@ -223,13 +232,7 @@ def _render(args: argparse.Namespace) -> None:
     for name in ("episodes", "width", "height", "fps"):
         if getattr(args, name) <= 0:
             raise ValueError(f"--{name} must be a positive integer, got {getattr(args, name)}")
-    from .runs import read_train_config
-
-    import torch
-
-    # a missing or foreign folder is refused before any GL work; the run's thread count keeps the film
-    # identical to its logged evaluations (another float summation order changes long episodes)
-    torch.set_num_threads(read_train_config(args.run_dir).torch_threads)
+    _replay_settings(args.run_dir)
     from .render import render_run  # chooses the GL backend before MuJoCo is imported
 
     results = render_run(args.run_dir, args.out, episodes=args.episodes, seed=args.seed, width=args.width,
