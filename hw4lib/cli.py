@@ -76,6 +76,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Continue a stopped run from its last checkpoint; the result is identical "
                                    "to a run that was never stopped.")
     p.add_argument("run_dir", type=Path)
+    p.add_argument("--total-steps", type=int, default=None,
+                   help="extend the run to this many env steps (identical to a run started with this budget)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p = sub.add_parser("evaluate", help="deterministic returns of a trained run",
@@ -244,7 +246,7 @@ def _render(args: argparse.Namespace) -> None:
 def _resume(args: argparse.Namespace) -> None:
     from .training import resume
 
-    _print_summary(resume(args.run_dir, progress=not args.no_progress))
+    _print_summary(resume(args.run_dir, total_steps=args.total_steps, progress=not args.no_progress))
 
 
 COMMANDS = {"train": _train, "resume": _resume, "evaluate": _evaluate, "render": _render, "report": _report,

@@ -117,7 +117,7 @@ def save_checkpoint(run_dir: Path, state: dict[str, Any]) -> None:
     atomic_write_bytes(current, buffer.getvalue())
 
 
-def _load_trusted(path: Path) -> dict[str, Any]:
+def load_trusted(path: Path) -> dict[str, Any]:
     # weights_only: tensors and plain containers only; a pickled payload is refused, never run
     return torch.load(path, map_location="cpu", weights_only=True)
 
@@ -135,7 +135,7 @@ def load_checkpoint(run_dir: Path) -> dict[str, Any]:
         if not path.exists():
             continue
         try:
-            state = _load_trusted(path)
+            state = load_trusted(path)
         except Exception as exc:  # damaged or untrusted: say so, try the older one
             first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             errors.append(f"{name}: {first_line[:200]}")
@@ -197,7 +197,7 @@ def load_agent(run_dir: Path):
     agent = make_agent(read_spec(run_dir), read_agent_config(run_dir), read_train_config(run_dir).seed)
     if (run_dir / FINAL).exists():
         try:
-            weights = _load_trusted(run_dir / FINAL)
+            weights = load_trusted(run_dir / FINAL)
         except Exception as exc:
             raise RunFolderError(f"{run_dir / FINAL} is unreadable ({type(exc).__name__})") from None
     else:

@@ -33,7 +33,8 @@ def _worker(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: Path, 
 
     try:
         if resume and (run_dir / "checkpoint.pt").exists():
-            resume_run(run_dir, progress=report)
+            _check_same_settings(run_dir, agent_config, train_config)
+            resume_run(run_dir, total_steps=train_config.total_steps, progress=report)
         else:
             # in resume mode a folder without a checkpoint has nothing worth keeping
             train(agent_config, train_config, run_dir, overwrite=overwrite or resume, progress=report)
@@ -42,12 +43,26 @@ def _worker(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: Path, 
         updates.put((seed, -1, f"failed: {type(exc).__name__}: {exc}"))
 
 
+def _check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig) -> None:
+    """A resumed seed must have been started with the settings asked for now (the budget may grow)."""
+    from .runs import read_agent_config, read_train_config
+
+    old_train = read_train_config(run_dir)
+    for old, new in ((read_agent_config(run_dir), agent_config),
+                     (replace(old_train, total_steps=train_config.total_steps), train_config)):
+        if old != new:
+            diff = [f"{k}={getattr(old, k)!r} (asked {getattr(new, k)!r})" for k in vars(new)
+                    if getattr(old, k, None) != getattr(new, k)]
+            raise ValueError(f"{run_dir} was trained with other settings: {', '.join(diff) or type(old).__name__}")
+
+
 def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: list[int], run_root: str | Path, *,
                 workers: int = 2, overwrite: bool = False, resume: bool = False, progress: bool = True) -> list[Path]:
     """Train ``seeds`` in parallel processes; returns their run folders.
 
-    With ``resume``, a seed whose folder holds a checkpoint continues from it and a
-    finished seed is left as it is, so the same command restarts a stopped sweep.
+    With ``resume``, a seed whose folder holds a checkpoint continues from it (extended
+    to ``train_config.total_steps`` if that is larger) and a finished seed is left as it
+    is, so the same command restarts a stopped sweep or lengthens a finished one.
     """
     if workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers}")

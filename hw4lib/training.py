@@ -125,13 +125,46 @@ def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Pa
     return _run_loop(run_dir, resume_from=None, progress=progress)
 
 
-def resume(run_dir: str | Path, *, progress: Progress = True) -> runs.Run:
-    """Continue a stopped run from its last checkpoint to its ``total_steps``."""
+def resume(run_dir: str | Path, *, total_steps: int | None = None, progress: Progress = True) -> runs.Run:
+    """Continue a stopped run from its last checkpoint to its ``total_steps``.
+
+    A larger ``total_steps`` extends a run, finished or not; the result is identical
+    to a run trained to that budget from the start.
+    """
     run_dir = Path(run_dir)
-    runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder
-    if not runs.has_checkpoint(run_dir):  # stopped before its first checkpoint: nothing to keep, start over
-        return _run_loop(run_dir, resume_from=None, progress=progress)
-    return _run_loop(run_dir, resume_from=runs.load_checkpoint(run_dir), progress=progress)
+    cfg = runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder
+    checkpoint = runs.load_checkpoint(run_dir) if runs.has_checkpoint(run_dir) else None
+    if total_steps is not None and total_steps != cfg.total_steps:
+        checkpoint = _extend(run_dir, cfg, total_steps, checkpoint)
+    # no checkpoint: stopped before its first one, nothing to keep, start over
+    return _run_loop(run_dir, resume_from=checkpoint, progress=progress)
+
+
+def _extend(run_dir: Path, cfg: TrainConfig, total_steps: int, checkpoint: dict | None) -> dict | None:
+    if total_steps < cfg.total_steps:
+        raise ValueError(f"{run_dir} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
+                         f"(asked for {total_steps})")
+    if checkpoint is not None and not _at_episode_end(checkpoint["state"]):
+        # the final checkpoint sits mid-episode (at total_steps); the one before it is at an episode end,
+        # and continuing from there replays exactly what a longer run would have done
+        previous = run_dir / runs.PREVIOUS_CHECKPOINT
+        checkpoint = runs.load_trusted(previous) if previous.exists() else None
+        if checkpoint is not None and not _at_episode_end(checkpoint["state"]):
+            raise runs.RunFolderError(f"{run_dir} has no checkpoint at an episode end to extend from")
+    config = runs.read_json(run_dir / runs.CONFIG)
+    config["train"]["total_steps"] = total_steps
+    runs.write_json(run_dir / runs.CONFIG, config)
+    (run_dir / runs.FINAL).unlink(missing_ok=True)  # the run is no longer finished; rewritten at the new end
+    if (run_dir / runs.METADATA).exists():  # which code carried the run on, and from where
+        metadata = runs.read_json(run_dir / runs.METADATA)
+        extended = metadata.get("extended", []) + [{"git_commit": _git_commit(), "total_steps": total_steps,
+                                                    "from_step": checkpoint["state"]["step"] if checkpoint else 0}]
+        runs.write_json(run_dir / runs.METADATA, {**metadata, "status": "running", "extended": extended})
+    return checkpoint
+
+
+def _at_episode_end(state: dict) -> bool:
+    return state["step"] == 0 or (bool(state["episodes"]) and state["episodes"][-1][1] == state["step"])
 
 
 def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress) -> runs.Run:

@@ -2,6 +2,7 @@
 
 import csv
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -123,3 +124,28 @@ def test_td3_learns_pendulum(tmp_path):
                 tmp_path / "pendulum", progress=False)
     assert run.evaluations["mean_return"][0] < -900
     assert run.evaluations["mean_return"][-1] > -400, run.evaluations["mean_return"]
+
+
+def test_extending_a_finished_run_equals_a_longer_run(tmp_path):
+    small_run(tmp_path, "long", total=1500)
+    small_run(tmp_path, "short", total=900)  # ends mid-episode (Pendulum episodes are 200 steps)
+    assert (tmp_path / "short" / "final.pt").exists()
+    resume(tmp_path / "short", total_steps=1500, progress=False)
+
+    for name in ("episodes.csv", "evaluations.csv"):
+        assert deterministic_rows(tmp_path / "long" / name) == deterministic_rows(tmp_path / "short" / name)
+    wa, wb = final_weights(tmp_path / "long"), final_weights(tmp_path / "short")
+    for part in ("actor", "critic"):
+        assert all(torch.equal(wa[part][k], wb[part][k]) for k in wa[part])
+    assert json.loads((tmp_path / "short" / "config.json").read_text())["train"]["total_steps"] == 1500
+    with pytest.raises(ValueError, match="extended, not shortened"):
+        resume(tmp_path / "short", total_steps=900, progress=False)
+
+
+def test_sweep_resume_refuses_other_settings(tmp_path):
+    from hw4lib.sweep import _check_same_settings
+
+    run = small_run(tmp_path, "run", total=300)
+    _check_same_settings(run.run_dir, run.agent_config, replace(run.train_config, total_steps=600))  # budget may grow
+    with pytest.raises(ValueError, match="batch_size=32 \\(asked 64\\)"):
+        _check_same_settings(run.run_dir, replace(run.agent_config, batch_size=64), run.train_config)
