@@ -25,7 +25,15 @@ def _flag_type(cls: type, name: str):
         return str, {"choices": list(typing.get_args(hint))}
     if origin is tuple:
         return int, {"nargs": "+"}
+    if hint is bool:  # --flag true|false: a default of True must be switchable off
+        return _boolean, {"metavar": "{true,false}"}
     return hint, {}
+
+
+def _boolean(text: str) -> bool:
+    if text.lower() not in ("true", "false", "1", "0", "yes", "no"):
+        raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
+    return text.lower() in ("true", "1", "yes")
 
 
 def _add_config_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()) -> None:
@@ -194,15 +202,13 @@ def _print_summary(run) -> None:
 
 
 def _replay_settings(run_dir: Path) -> TrainConfig:
-    """The run's TrainConfig, with torch set to the run's thread count: another float summation order
-    changes long Hopper episodes (chaotic dynamics), and a replay would not match evaluations.csv.
+    """The run's TrainConfig, with torch's numerics set to the run's (see ``use_numerics``).
     A missing or foreign folder is refused here, before any env or GL work."""
-    import torch
-
     from .runs import read_train_config
+    from .training import use_numerics
 
     cfg = read_train_config(run_dir)
-    torch.set_num_threads(cfg.torch_threads)
+    use_numerics(cfg)
     return cfg
 
 

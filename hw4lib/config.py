@@ -118,6 +118,9 @@ class TrainConfig:
     checkpoint_every: int = _field(
         20_000, "save a resumable checkpoint at the first episode end after every this many steps")
     torch_threads: int = _field(1, "torch intra-op threads for this run")
+    flush_denormals: bool = _field(
+        True, "flush subnormal floats to zero: the Adam moments of dead ReLU units decay into subnormals, "
+              "which made late-training updates 1.6x slower")
 
     def __post_init__(self) -> None:
         _check(isinstance(self.env_id, str) and self.env_id.strip() != "",
@@ -128,6 +131,7 @@ class TrainConfig:
         _positive_int("eval_episodes", self.eval_episodes)
         _positive_int("checkpoint_every", self.checkpoint_every)
         _positive_int("torch_threads", self.torch_threads)
+        _check(isinstance(self.flush_denormals, bool), f"flush_denormals must be true or false, got {self.flush_denormals!r}")
 
 
 AGENT_CONFIGS: dict[str, type[DDPGConfig]] = {"ddpg": DDPGConfig, "td3": TD3Config}

@@ -177,7 +177,8 @@ def read_agent_config(run_dir: Path) -> DDPGConfig:
 
 
 def read_train_config(run_dir: Path) -> TrainConfig:
-    return from_dict(TrainConfig, _config_json(run_dir)["train"])
+    # runs from before flush_denormals existed trained without flushing
+    return from_dict(TrainConfig, {"flush_denormals": False, **_config_json(run_dir)["train"]})
 
 
 def read_spec(run_dir: Path) -> EnvSpec:

@@ -34,7 +34,8 @@ def _worker(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: Path, 
     try:
         if resume and (run_dir / "checkpoint.pt").exists():
             _check_same_settings(run_dir, agent_config, train_config)
-            resume_run(run_dir, total_steps=train_config.total_steps, progress=report)
+            resume_run(run_dir, total_steps=train_config.total_steps, flush_denormals=train_config.flush_denormals,
+                       progress=report)
         else:
             # in resume mode a folder without a checkpoint has nothing worth keeping
             train(agent_config, train_config, run_dir, overwrite=overwrite or resume, progress=report)
@@ -44,12 +45,13 @@ def _worker(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: Path, 
 
 
 def _check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig) -> None:
-    """A resumed seed must have been started with the settings asked for now (the budget may grow)."""
+    """A resumed seed must have been started with the settings asked for now."""
     from .runs import read_agent_config, read_train_config
 
-    old_train = read_train_config(run_dir)
-    for old, new in ((read_agent_config(run_dir), agent_config),
-                     (replace(old_train, total_steps=train_config.total_steps), train_config)):
+    # the budget may grow, and flushing (float speed, not the algorithm) may be switched on for the rest
+    old_train = replace(read_train_config(run_dir), total_steps=train_config.total_steps,
+                        flush_denormals=train_config.flush_denormals)
+    for old, new in ((read_agent_config(run_dir), agent_config), (old_train, train_config)):
         if old != new:
             diff = [f"{k}={getattr(old, k)!r} (asked {getattr(new, k)!r})" for k in vars(new)
                     if getattr(old, k, None) != getattr(new, k)]

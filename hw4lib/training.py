@@ -16,7 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Union
 
@@ -52,6 +52,13 @@ class LoopState:
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
+
+
+def use_numerics(cfg: TrainConfig) -> None:
+    """Set torch's thread count and subnormal flushing to the run's. Both change float results, and
+    long Hopper episodes are chaotic: a replay with other settings would not match evaluations.csv."""
+    torch.set_num_threads(cfg.torch_threads)
+    torch.set_flush_denormal(cfg.flush_denormals)
 
 
 def evaluation_seeds(seed: int, episodes: int) -> list[int]:
@@ -125,22 +132,29 @@ def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Pa
     return _run_loop(run_dir, resume_from=None, progress=progress)
 
 
-def resume(run_dir: str | Path, *, total_steps: int | None = None, progress: Progress = True) -> runs.Run:
+def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denormals: bool | None = None,
+           progress: Progress = True) -> runs.Run:
     """Continue a stopped run from its last checkpoint to its ``total_steps``.
 
     A larger ``total_steps`` extends a run, finished or not; the result is identical
-    to a run trained to that budget from the start.
+    to a run trained to that budget from the start. ``flush_denormals`` switches the
+    subnormal flushing for the rest of an unfinished run (recorded in its metadata).
     """
     run_dir = Path(run_dir)
     cfg = runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder
     checkpoint = runs.load_checkpoint(run_dir) if runs.has_checkpoint(run_dir) else None
-    if total_steps is not None and total_steps != cfg.total_steps:
-        checkpoint = _extend(run_dir, cfg, total_steps, checkpoint)
+    new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
+                  flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
+    finished = checkpoint is not None and checkpoint["state"]["step"] >= cfg.total_steps
+    if new.total_steps != cfg.total_steps or (new != cfg and not finished):
+        checkpoint = _extend(run_dir, cfg, new, checkpoint)
     # no checkpoint: stopped before its first one, nothing to keep, start over
     return _run_loop(run_dir, resume_from=checkpoint, progress=progress)
 
 
-def _extend(run_dir: Path, cfg: TrainConfig, total_steps: int, checkpoint: dict | None) -> dict | None:
+def _extend(run_dir: Path, cfg: TrainConfig, new: TrainConfig, checkpoint: dict | None) -> dict | None:
+    """Rewrite the run's budget (and flushing) and return the checkpoint to continue from."""
+    total_steps = new.total_steps
     if total_steps < cfg.total_steps:
         raise ValueError(f"{run_dir} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
                          f"(asked for {total_steps})")
@@ -152,12 +166,13 @@ def _extend(run_dir: Path, cfg: TrainConfig, total_steps: int, checkpoint: dict 
         if checkpoint is not None and not _at_episode_end(checkpoint["state"]):
             raise runs.RunFolderError(f"{run_dir} has no checkpoint at an episode end to extend from")
     config = runs.read_json(run_dir / runs.CONFIG)
-    config["train"]["total_steps"] = total_steps
+    config["train"].update(total_steps=total_steps, flush_denormals=new.flush_denormals)
     runs.write_json(run_dir / runs.CONFIG, config)
     (run_dir / runs.FINAL).unlink(missing_ok=True)  # the run is no longer finished; rewritten at the new end
     if (run_dir / runs.METADATA).exists():  # which code carried the run on, and from where
         metadata = runs.read_json(run_dir / runs.METADATA)
         extended = metadata.get("extended", []) + [{"git_commit": _git_commit(), "total_steps": total_steps,
+                                                    "flush_denormals": new.flush_denormals,
                                                     "from_step": checkpoint["state"]["step"] if checkpoint else 0}]
         runs.write_json(run_dir / runs.METADATA, {**metadata, "status": "running", "extended": extended})
     return checkpoint
@@ -170,7 +185,7 @@ def _at_episode_end(state: dict) -> bool:
 def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress) -> runs.Run:
     agent_config, cfg = runs.read_agent_config(run_dir), runs.read_train_config(run_dir)
     previous_threads = torch.get_num_threads()
-    torch.set_num_threads(cfg.torch_threads)
+    use_numerics(cfg)
     env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
     try:
         return _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress)
@@ -178,6 +193,7 @@ def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress) -> ru
         env.close()
         eval_env.close()
         torch.set_num_threads(previous_threads)
+        torch.set_flush_denormal(False)  # torch's default; it cannot be read back
 
 
 def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> runs.Run:
