@@ -131,7 +131,8 @@ class TrainConfig:
         _positive_int("eval_episodes", self.eval_episodes)
         _positive_int("checkpoint_every", self.checkpoint_every)
         _positive_int("torch_threads", self.torch_threads)
-        _check(isinstance(self.flush_denormals, bool), f"flush_denormals must be true or false, got {self.flush_denormals!r}")
+        _check(isinstance(self.flush_denormals, bool),
+               f"flush_denormals must be true or false, got {self.flush_denormals!r}")
 
 
 AGENT_CONFIGS: dict[str, type[DDPGConfig]] = {"ddpg": DDPGConfig, "td3": TD3Config}

@@ -149,3 +149,19 @@ def test_sweep_resume_refuses_other_settings(tmp_path):
     _check_same_settings(run.run_dir, run.agent_config, replace(run.train_config, total_steps=600))  # budget may grow
     with pytest.raises(ValueError, match="batch_size=32 \\(asked 64\\)"):
         _check_same_settings(run.run_dir, replace(run.agent_config, batch_size=64), run.train_config)
+
+
+def test_runs_from_before_flushing_read_as_unflushed_and_can_switch_it_on(tmp_path):
+    from hw4lib.runs import read_train_config
+
+    run = small_run(tmp_path, "old", total=600)  # ends at an episode end: extended from step 600 itself
+    config_path = run.run_dir / "config.json"
+    config = json.loads(config_path.read_text())
+    assert config["train"].pop("flush_denormals") is True  # new runs flush by default
+    config_path.write_text(json.dumps(config))
+    assert read_train_config(run.run_dir).flush_denormals is False
+
+    resume(run.run_dir, total_steps=900, flush_denormals=True, progress=False)
+    assert read_train_config(run.run_dir).flush_denormals is True
+    extended = json.loads((run.run_dir / "metadata.json").read_text())["extended"]
+    assert [(e["total_steps"], e["flush_denormals"], e["from_step"]) for e in extended] == [(900, True, 600)]
