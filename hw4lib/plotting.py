@@ -359,7 +359,8 @@ def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episod
     """One row per seed and a last row of mean and sample std over seeds.
 
     Per seed: ``final_step`` and ``final_return``, the last evaluation's
-    ``mean_return`` (mean of its deterministic episodes); ``training_return``,
+    ``mean_return`` (mean of its deterministic episodes); ``best_return`` and
+    ``best_step``, the highest evaluation and where; ``training_return``,
     the mean of the last ``last_episodes`` training episodes;
     ``steps_to_threshold`` and ``time_to_threshold``, the step and
     evaluations.csv ``wall_time`` of the first evaluation with ``mean_return``
@@ -382,6 +383,8 @@ def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episod
             "threshold": threshold,
             "final_step": int(ev["step"][-1]) if has_eval else None,
             "final_return": float(ev["mean_return"][-1]) if has_eval else None,
+            "best_return": float(np.max(ev["mean_return"])) if has_eval else None,
+            "best_step": int(ev["step"][int(np.argmax(ev["mean_return"]))]) if has_eval else None,
             "training_return": float(returns[-last_episodes:].mean()) if len(returns) else None,
             "reached": bool(len(reached)),
             "steps_to_threshold": int(ev["step"][reached[0]]) if len(reached) else None,
@@ -399,8 +402,8 @@ def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episod
 
     summary: dict[str, Any] = {"seed": "mean ± std", "algo": rows[0]["algo"], "threshold": threshold,
                                "reached": f"{sum(r['reached'] for r in rows)}/{len(rows)}", "status": ""}
-    for key in ("final_step", "final_return", "training_return", "steps_to_threshold", "time_to_threshold",
-                "total_steps", "wall_time"):
+    for key in ("final_step", "final_return", "best_return", "best_step", "training_return", "steps_to_threshold",
+                "time_to_threshold", "total_steps", "wall_time"):
         summary[key] = stats(key)
     rows.append(summary)
     return rows
@@ -428,7 +431,8 @@ def _cell(value: Any, kind: str) -> str:
 
 
 _COLUMNS = (("seed", "seed", "text"), ("final_step", "last eval step", "steps"),
-            ("final_return", "final eval return", "return"), ("training_return", "train return (last 10)", "return"),
+            ("final_return", "final eval return", "return"), ("best_return", "best eval return", "return"),
+            ("best_step", "best at step", "steps"), ("training_return", "train return (last 10)", "return"),
             ("steps_to_threshold", "steps to ≥ {t:g}", "steps_to"),
             ("time_to_threshold", "time to ≥ {t:g}", "time_to"),
             ("total_steps", "steps", "steps"), ("wall_time", "wall time", "time"))
@@ -462,10 +466,48 @@ def table_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
 def display_table(rows: Sequence[Mapping[str, Any]]) -> Table:
     """``results_table`` rows for a notebook: markdown in Jupyter, a LaTeX tabular in the PDF."""
     header, cells = _table_cells(rows)
-    caption = ("Final eval return: mean of the deterministic episodes of the last evaluation; train return: "
+    caption = ("Final eval return: mean of the deterministic episodes of the last evaluation; best: the highest "
+               "evaluation and its step; train return: "
                "mean of the last 10 training episodes (with noise); steps and time to the threshold: first "
                "evaluation at or above it. Last row: mean ± sample std over seeds (threshold columns: over the "
                "seeds that reached it).")
+    return _tabular(header, cells, caption=caption)
+
+
+def value_bias_table(runs: Sequence[Run], episodes: int = 3, margin: int = 500) -> Table:
+    """Per seed: the trained critics' estimate Q(s, μ(s)) against the discounted return the policy
+    really obtains from s, averaged over the states of ``episodes`` deterministic episodes (from the
+    run's first evaluation start states). Positive bias: the critic overestimates (the TD3 paper's
+    Fig. 1). The run's own thread count and flushing are set, so the episodes are its evaluation's."""
+    from .envs import make_env
+    from .runs import load_agent
+    from .training import evaluation_seeds, use_numerics, value_estimates
+
+    _require(runs)
+    header = ["seed", "step", "states", "critic estimate", "actual return", "bias", "bias / actual"]
+    cells = []
+    for run in runs:
+        cfg, agent = run.train_config, load_agent(run.run_dir)
+        use_numerics(cfg)
+        env = make_env(cfg.env_id)
+        try:
+            pairs = [value_estimates(agent, env, s, run.agent_config.gamma, margin)
+                     for s in evaluation_seeds(cfg.seed, cfg.eval_episodes)[:episodes]]
+        finally:
+            env.close()
+        q = np.concatenate([q for q, _ in pairs], axis=1)
+        actual = np.concatenate([g for _, g in pairs])
+        if actual.size == 0:
+            cells.append([str(cfg.seed), f"{trained_so_far(run)[0]:,}", "0", "–", "–", "–", "–"])
+            continue
+        estimate = q.mean(axis=1)  # one per critic
+        bias = estimate - actual.mean()
+        cells.append([str(cfg.seed), f"{trained_so_far(run)[0]:,}", f"{actual.size:,}",
+                      " / ".join(f"{e:.1f}" for e in estimate), f"{actual.mean():.1f}",
+                      " / ".join(f"{b:+.1f}" for b in bias), " / ".join(f"{b / actual.mean():+.0%}" for b in bias)])
+    caption = (f"Mean over the states of {episodes} deterministic episodes per seed (after a time-limit truncation "
+               f"the last {margin} states are left out). Critic estimate: Q(s, μ(s)), one value per critic; "
+               "actual return: the discounted return that followed each state.")
     return _tabular(header, cells, caption=caption)
 
 

@@ -80,6 +80,32 @@ def evaluate(agent: DDPG, env, seeds: list[int]) -> np.ndarray:
     return np.array(returns)
 
 
+def value_estimates(agent: DDPG, env, seed: int, gamma: float, margin: int = 500) -> tuple[np.ndarray, np.ndarray]:
+    """Along one deterministic episode from ``env.reset(seed=seed)``: each critic's estimate
+    Q(s_t, μ(s_t; θ); φ_l), shape (K, n), and the discounted return actually obtained from s_t, shape (n,).
+
+    The gap is the critics' estimation bias (the TD3 paper's Fig. 1). After a truncation the last
+    ``margin`` states are dropped, since the critic rightly counts rewards past the time limit.
+    """
+    obs, _ = env.reset(seed=seed)
+    states, actions, rewards, terminated = [], [], [], False
+    while True:
+        action = agent.act(obs, explore=False)
+        states.append(obs)
+        actions.append(action)
+        obs, reward, terminated, truncated, _ = env.step(action)
+        rewards.append(float(reward))
+        if terminated or truncated:
+            break
+    returns, future = np.zeros(len(rewards)), 0.0
+    for t in reversed(range(len(rewards))):  # G_t = r_t + γ G_{t+1}, G_T = 0 at a terminal state
+        future = rewards[t] + gamma * future
+        returns[t] = future
+    keep = len(rewards) if terminated else max(len(rewards) - margin, 0)
+    q = agent.q_values(np.array(states[:keep]), np.array(actions[:keep])).reshape(-1, keep)
+    return q, returns[:keep]
+
+
 def _git_commit() -> str:
     try:
         out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,

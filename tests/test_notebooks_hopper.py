@@ -53,7 +53,9 @@ def check_executed(nb: nbformat.NotebookNode) -> None:
     videos = [o for o in outs if "<video" in o.get("data", {}).get("text/html", "")]
     assert len(videos) == 1 and "image/png" in videos[0]["data"], "the video output must carry a PNG filmstrip too"
     latex = [o["data"]["text/latex"] for o in outs if "text/latex" in o.get("data", {})]
-    assert len(latex) == 2 and all(r"\begin{tabular}" in t for t in latex)  # hyperparameters and results
+    # hyperparameters, results, critic bias
+    assert len(latex) == 3 and all(r"\begin{tabular}" in t for t in latex)
+    assert "critic estimate" in latex[2] and "seeds whose final evaluation is below half of their best" in text(nb)
     assert "offscreen rendering backend:" in text(nb)
 
 

@@ -165,3 +165,18 @@ def test_runs_from_before_flushing_read_as_unflushed_and_can_switch_it_on(tmp_pa
     assert read_train_config(run.run_dir).flush_denormals is True
     extended = json.loads((run.run_dir / "metadata.json").read_text())["extended"]
     assert [(e["total_steps"], e["flush_denormals"], e["from_step"]) for e in extended] == [(900, True, 600)]
+
+
+def test_value_estimates_pair_each_state_with_its_discounted_return():
+    from hw4lib.agents import make_agent
+    from hw4lib.envs import env_spec, make_env
+    from hw4lib.training import value_estimates
+
+    env = make_env("tests.fake_envs:Hw4Constant-v0")  # reward 1 per step, truncated after 5 steps
+    agent = make_agent(env_spec(env, "tests.fake_envs:Hw4Constant-v0"), DDPGConfig(**TINY), seed=0)
+    gamma = 0.9
+    q, returns = value_estimates(agent, env, seed=0, gamma=gamma, margin=2)  # truncated: last 2 states dropped
+    np.testing.assert_allclose(returns, [(1 - gamma ** (5 - t)) / (1 - gamma) for t in range(3)], rtol=1e-12)
+    obs = np.array([[0.5, -0.5]] * 3, dtype=np.float32)
+    np.testing.assert_allclose(q, agent.q_values(obs, agent.act(obs[0], explore=False)[None].repeat(3, 0)), rtol=1e-6)
+    assert q.shape == (1, 3)
