@@ -168,43 +168,42 @@ def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denorma
     """
     run_dir = Path(run_dir)
     cfg = runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder
-    checkpoint = runs.load_checkpoint(run_dir) if runs.has_checkpoint(run_dir) else None
     new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
                   flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
+    if new.total_steps < cfg.total_steps:
+        raise ValueError(f"{run_dir} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
+                         f"(asked for {new.total_steps})")
+    checkpoint = runs.load_checkpoint(run_dir) if runs.has_checkpoint(run_dir) else None
     finished = checkpoint is not None and checkpoint["state"]["step"] >= cfg.total_steps
+    if checkpoint is not None and checkpoint["state"]["step"] < new.total_steps and not _at_episode_end(checkpoint):
+        # a finished run's last checkpoint sits mid-episode (at its old total_steps); the one before it is at
+        # an episode end, and continuing from there replays exactly what a longer run would have done
+        previous = run_dir / runs.PREVIOUS_CHECKPOINT
+        checkpoint = runs.load_trusted(previous) if previous.exists() else None
+        if checkpoint is not None and not _at_episode_end(checkpoint):
+            raise runs.RunFolderError(f"{run_dir} has no checkpoint at an episode end to continue from")
     if new.total_steps != cfg.total_steps or (new != cfg and not finished):
-        checkpoint = _extend(run_dir, cfg, new, checkpoint)
+        _record_extension(run_dir, new, checkpoint)
     # no checkpoint: stopped before its first one, nothing to keep, start over
     return _run_loop(run_dir, resume_from=checkpoint, progress=progress)
 
 
-def _extend(run_dir: Path, cfg: TrainConfig, new: TrainConfig, checkpoint: dict | None) -> dict | None:
-    """Rewrite the run's budget (and flushing) and return the checkpoint to continue from."""
-    total_steps = new.total_steps
-    if total_steps < cfg.total_steps:
-        raise ValueError(f"{run_dir} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
-                         f"(asked for {total_steps})")
-    if checkpoint is not None and not _at_episode_end(checkpoint["state"]):
-        # the final checkpoint sits mid-episode (at total_steps); the one before it is at an episode end,
-        # and continuing from there replays exactly what a longer run would have done
-        previous = run_dir / runs.PREVIOUS_CHECKPOINT
-        checkpoint = runs.load_trusted(previous) if previous.exists() else None
-        if checkpoint is not None and not _at_episode_end(checkpoint["state"]):
-            raise runs.RunFolderError(f"{run_dir} has no checkpoint at an episode end to extend from")
+def _record_extension(run_dir: Path, new: TrainConfig, checkpoint: dict | None) -> None:
+    """Rewrite the run's budget and flushing in config.json, and note the change in metadata.json."""
     config = runs.read_json(run_dir / runs.CONFIG)
-    config["train"].update(total_steps=total_steps, flush_denormals=new.flush_denormals)
+    config["train"].update(total_steps=new.total_steps, flush_denormals=new.flush_denormals)
     runs.write_json(run_dir / runs.CONFIG, config)
     (run_dir / runs.FINAL).unlink(missing_ok=True)  # the run is no longer finished; rewritten at the new end
     if (run_dir / runs.METADATA).exists():  # which code carried the run on, and from where
         metadata = runs.read_json(run_dir / runs.METADATA)
-        extended = metadata.get("extended", []) + [{"git_commit": _git_commit(), "total_steps": total_steps,
+        extended = metadata.get("extended", []) + [{"git_commit": _git_commit(), "total_steps": new.total_steps,
                                                     "flush_denormals": new.flush_denormals,
                                                     "from_step": checkpoint["state"]["step"] if checkpoint else 0}]
         runs.write_json(run_dir / runs.METADATA, {**metadata, "status": "running", "extended": extended})
-    return checkpoint
 
 
-def _at_episode_end(state: dict) -> bool:
+def _at_episode_end(checkpoint: dict) -> bool:
+    state = checkpoint["state"]
     return state["step"] == 0 or (bool(state["episodes"]) and state["episodes"][-1][1] == state["step"])
 
 

@@ -126,11 +126,19 @@ def test_td3_learns_pendulum(tmp_path):
     assert run.evaluations["mean_return"][-1] > -400, run.evaluations["mean_return"]
 
 
-def test_extending_a_finished_run_equals_a_longer_run(tmp_path):
+@pytest.mark.parametrize("killed_at_once", [False, True])
+def test_extending_a_finished_run_equals_a_longer_run(tmp_path, monkeypatch, killed_at_once):
     small_run(tmp_path, "long", total=1500)
     small_run(tmp_path, "short", total=900)  # ends mid-episode (Pendulum episodes are 200 steps)
     assert (tmp_path / "short" / "final.pt").exists()
-    resume(tmp_path / "short", total_steps=1500, progress=False)
+    if killed_at_once:  # stopped after the budget was rewritten, before any new checkpoint
+        with monkeypatch.context() as patch:
+            patch.setattr(train_module, "_loop", lambda *args: (_ for _ in ()).throw(KeyboardInterrupt))
+            with pytest.raises(KeyboardInterrupt):
+                resume(tmp_path / "short", total_steps=1500, progress=False)
+        resume(tmp_path / "short", progress=False)  # the newest checkpoint is still the mid-episode one
+    else:
+        resume(tmp_path / "short", total_steps=1500, progress=False)
 
     for name in ("episodes.csv", "evaluations.csv"):
         assert deterministic_rows(tmp_path / "long" / name) == deterministic_rows(tmp_path / "short" / name)
