@@ -587,6 +587,13 @@ def up_to(run: Run, step: int) -> Run:
                    evaluations=keep(run.evaluations, run.evaluations["step"] <= step))
 
 
+def config_difference(reference: Run, arm: Run) -> dict[str, tuple[Any, Any]]:
+    """Agent-config fields in which an ablation arm differs from the reference runs: name -> (reference, arm)."""
+    a, b = reference.agent_config, arm.agent_config
+    return {f.name: (getattr(a, f.name), getattr(b, f.name)) for f in fields(a)
+            if getattr(a, f.name) != getattr(b, f.name, None)}
+
+
 def window_mean(run: Run, last_step: int, evaluations: int = 3) -> float:
     """Mean deterministic return of the last ``evaluations`` evaluations at or before ``last_step``:
     one number per seed that a single lucky or unlucky evaluation moves less."""

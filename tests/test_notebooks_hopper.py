@@ -9,6 +9,8 @@ notebook must load them and train nothing.
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from pathlib import Path
 
@@ -80,9 +82,21 @@ def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(smoke, al
 
 
 @pytest.mark.slow
-def test_td3_notebook_loads_results_without_training(smoke) -> None:
-    nb, _ = execute(NAMES["td3"], {"HW4_TRAIN_STEPS": None, "HW4_RESULTS": str(ROOT / "build" / "notebook-runs")})
+def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
+    results = tmp_path / "results"
+    shutil.copytree(ROOT / "build" / "notebook-runs" / "td3", results / "td3")
+    # an ablation arm: the smoke run's files under a config with one field changed (the notebook only
+    # reads folders, so this checks that it finds the arm, names the change and pairs the seeds)
+    arm = results / "ablations" / "td3-online"
+    shutil.copytree(results / "td3", arm)
+    config = json.loads((arm / "seed0" / "config.json").read_text())
+    config["agent"]["behavior_actor"] = "online"
+    (arm / "seed0" / "config.json").write_text(json.dumps(config))
+
+    nb, _ = execute(NAMES["td3"], {"HW4_TRAIN_STEPS": None, "HW4_RESULTS": str(results)})
     check_executed(nb)
     out = text(nb)
-    assert f"loaded 1 run(s) from {ROOT / 'build' / 'notebook-runs' / 'td3'}" in out
+    assert f"loaded 1 run(s) from {results / 'td3'}" in out
     assert "training TD3" not in out
+    assert "behavior_actor=online: seeds [0]" in out and "reference (defaults): seeds [0]" in out
+    assert "ablations without runs here: learning_starts" in out and "hidden_sizes" in out

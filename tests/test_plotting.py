@@ -239,3 +239,12 @@ def test_up_to_and_window_mean_cut_the_run_at_a_step(runs) -> None:
     assert plotting.window_mean(run, cut, evaluations=1) == pytest.approx(run.evaluations["mean_return"][1])
     with pytest.raises(ValueError, match="no evaluation at or before step 0"):
         plotting.window_mean(run, 0)
+
+
+def test_config_difference_names_only_the_changed_fields(runs) -> None:
+    run = runs[0]
+    arm = dataclasses.replace(run, agent_config=dataclasses.replace(run.agent_config, behavior_actor="online",
+                                                                    learning_starts=0))
+    assert plotting.config_difference(run, run) == {}
+    assert plotting.config_difference(run, arm) == {"behavior_actor": ("target", "online"),
+                                                    "learning_starts": (run.agent_config.learning_starts, 0)}
