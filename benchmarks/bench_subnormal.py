@@ -16,7 +16,10 @@ Two measurements, printed as markdown and written to benchmarks/results/subnorma
 * from the reference runs' own logs, env steps/s before and after the step at
   which flushing was switched on (``metadata.json`` "extended").
 
-    .venv/bin/python benchmarks/bench_subnormal.py [--checkpoint results/td3/seed0] [--runs results/td3]
+    .venv/bin/python benchmarks/bench_subnormal.py [--checkpoint results/td3/seed0] [--runs results/td3] [--out F]
+
+A checkpoint trained with flushing on holds no subnormals (they were flushed), so the
+first measurement needs one trained without it (``--flush-denormals false``).
 """
 
 from __future__ import annotations
@@ -102,6 +105,8 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=100, help="updates per timing (default: 100)")
     parser.add_argument("--checkpoint", type=Path, default=ROOT / "results" / "td3" / "seed0",
                         help="run folder with a checkpoint late in training (default: results/td3/seed0)")
+    parser.add_argument("--out", type=Path, default=RESULTS,
+                        help=f"JSON to write (default: {RESULTS.relative_to(ROOT)})")
     parser.add_argument("--runs", type=Path, default=ROOT / "results" / "td3",
                         help="sweep folder whose seeds switched flushing on (default: results/td3)")
     args = parser.parse_args()
@@ -121,8 +126,8 @@ def main() -> None:
         for r in rates:
             print(f"| {r['run']} | {r['switch_step']} | {r['unflushed_steps_per_s']:.1f} | "
                   f"{r['flushed_steps_per_s']:.1f} |")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({"checkpoint": str(args.checkpoint), "update": timing, "runs": rates,
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"checkpoint": str(args.checkpoint), "update": timing, "runs": rates,
                                    "rounds": args.rounds}, indent=2) + "\n")
 
 
