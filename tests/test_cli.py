@@ -70,6 +70,7 @@ BAD_TRAIN = [
     (["--policy-delay", "0"], "policy_delay must be a positive integer, got 0"),
     (["--algo", "ddpg", "--policy-delay", "2"], "--policy-delay is a TD3 setting"),
     (["--batch-size", "x"], "invalid int value: 'x'"),
+    (["--flush-denormals", "maybe"], "expected true or false, got 'maybe'"),
 ]
 
 
@@ -130,3 +131,15 @@ def test_sweep_trains_each_seed_into_its_own_folder(tmp_path):
     before = (root / "seed0" / "episodes.csv").read_bytes()
     assert main(["train", *SMALL, "--seeds", "0", "1", "--resume", "--run-dir", str(root)]) == 0
     assert (root / "seed0" / "episodes.csv").read_bytes() == before
+
+
+def test_boolean_flag_switches_flushing_off_and_resume_extends(tmp_path):
+    import json
+
+    run_dir = tmp_path / "run"
+    assert main(["train", *SMALL, "--flush-denormals", "false", "--run-dir", str(run_dir)]) == 0
+    config = json.loads((run_dir / "config.json").read_text())["train"]
+    assert config["flush_denormals"] is False
+    assert main(["resume", str(run_dir), "--total-steps", str(config["total_steps"] + 200), "--no-progress"]) == 0
+    assert json.loads((run_dir / "config.json").read_text())["train"]["total_steps"] == config["total_steps"] + 200
+    assert (run_dir / "final.pt").exists()
