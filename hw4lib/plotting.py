@@ -466,12 +466,24 @@ def table_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
 def display_table(rows: Sequence[Mapping[str, Any]]) -> Table:
     """``results_table`` rows for a notebook: markdown in Jupyter, a LaTeX tabular in the PDF."""
     header, cells = _table_cells(rows)
+    # ten columns at full width would be shrunk to an unreadable size in the PDF: two-line headers and
+    # summary cells (mean over std) keep the font close to the text's
+    latex_header = [_two_lines(h, h.rfind(" ", 0, len(h) // 2 + 4)) for h in header]
+    latex_cells = [[_latex_escape(c) for c in row] for row in cells[:-1]]
+    latex_cells += [[_two_lines(c, c.find(" ± ")) for c in cells[-1]]] if cells else []
     caption = ("Final eval return: mean of the deterministic episodes of the last evaluation; best: the highest "
                "evaluation and its step; train return: "
                "mean of the last 10 training episodes (with noise); steps and time to the threshold: first "
                "evaluation at or above it. Last row: mean ± sample std over seeds (threshold columns: over the "
                "seeds that reached it).")
-    return _tabular(header, cells, caption=caption)
+    return _tabular(header, cells, latex_header=latex_header, latex_cells=latex_cells, caption=caption)
+
+
+def _two_lines(text: str, cut: int) -> str:
+    """LaTeX for ``text`` broken into two lines at index ``cut`` (a space; -1: one line): a shortstack."""
+    if cut <= 0:
+        return _latex_escape(text)
+    return r"\shortstack[l]{" + _latex_escape(text[:cut]) + r"\\" + _latex_escape(text[cut + 1:]) + "}"
 
 
 def value_bias_table(runs: Sequence[Run], episodes: int = 3, margin: int = 500) -> Table:
