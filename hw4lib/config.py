@@ -150,6 +150,12 @@ def to_dict(config: Any) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in data.items()}
 
 
+def differences(a: Any, b: Any) -> dict[str, tuple[Any, Any]]:
+    """Fields in which two configs differ: name -> (value in a, value in b); a field one lacks counts as None."""
+    names = [f.name for f in fields(a)] + [f.name for f in fields(b) if f.name not in {g.name for g in fields(a)}]
+    return {n: (getattr(a, n, None), getattr(b, n, None)) for n in names if getattr(a, n, None) != getattr(b, n, None)}
+
+
 def from_dict(cls: type, data: dict[str, Any]) -> Any:
     """Rebuild a config from ``to_dict`` output; unknown keys are an error."""
     names = {f.name for f in fields(cls)}

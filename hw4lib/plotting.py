@@ -32,7 +32,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter
 
-from .config import field_help
+from .config import differences, field_help
 from .runs import CONFIG, Run, load_run
 
 __all__ = [
@@ -499,7 +499,7 @@ def value_bias_table(runs: Sequence[Run], episodes: int = 3, margin: int = 500) 
     header = ["seed", "step", "states", "critic estimate", "actual return", "bias", "bias / actual"]
     cells = []
     for run in runs:
-        cfg, agent = run.train_config, load_agent(run.run_dir)
+        cfg, agent, step = run.train_config, load_agent(run.run_dir), f"{trained_so_far(run)[0]:,}"
         use_numerics(cfg)
         env = make_env(cfg.env_id)
         try:
@@ -510,11 +510,11 @@ def value_bias_table(runs: Sequence[Run], episodes: int = 3, margin: int = 500) 
         q = np.concatenate([q for q, _ in pairs], axis=1)
         actual = np.concatenate([g for _, g in pairs])
         if actual.size == 0:
-            cells.append([str(cfg.seed), f"{trained_so_far(run)[0]:,}", "0", "–", "–", "–", "–"])
+            cells.append([str(cfg.seed), step, "0", "–", "–", "–", "–"])
             continue
         estimate = q.mean(axis=1)  # one per critic
         bias = estimate - actual.mean()
-        cells.append([str(cfg.seed), f"{trained_so_far(run)[0]:,}", f"{actual.size:,}",
+        cells.append([str(cfg.seed), step, f"{actual.size:,}",
                       " / ".join(f"{e:.1f}" for e in estimate), f"{actual.mean():.1f}",
                       " / ".join(f"{b:+.1f}" for b in bias), " / ".join(f"{b / actual.mean():+.0%}" for b in bias)])
     caption = (f"Mean over the states of {episodes} deterministic episodes per seed (after a time-limit truncation "
@@ -601,9 +601,7 @@ def up_to(run: Run, step: int) -> Run:
 
 def config_difference(reference: Run, arm: Run) -> dict[str, tuple[Any, Any]]:
     """Agent-config fields in which an ablation arm differs from the reference runs: name -> (reference, arm)."""
-    a, b = reference.agent_config, arm.agent_config
-    return {f.name: (getattr(a, f.name), getattr(b, f.name)) for f in fields(a)
-            if getattr(a, f.name) != getattr(b, f.name, None)}
+    return differences(reference.agent_config, arm.agent_config)
 
 
 def window_mean(run: Run, last_step: int, evaluations: int = 3) -> float:

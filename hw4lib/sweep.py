@@ -14,7 +14,7 @@ from pathlib import Path
 
 from tqdm.auto import tqdm
 
-from .config import DDPGConfig, TrainConfig
+from .config import DDPGConfig, TrainConfig, differences
 
 
 def seed_dir(run_root: Path, seed: int) -> Path:
@@ -53,8 +53,7 @@ def _check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: 
                         flush_denormals=train_config.flush_denormals)
     for old, new in ((read_agent_config(run_dir), agent_config), (old_train, train_config)):
         if old != new:
-            diff = [f"{k}={getattr(old, k)!r} (asked {getattr(new, k)!r})" for k in vars(new)
-                    if getattr(old, k, None) != getattr(new, k)]
+            diff = [f"{k}={a!r} (asked {b!r})" for k, (a, b) in differences(old, new).items()]
             raise ValueError(f"{run_dir} was trained with other settings: {', '.join(diff) or type(old).__name__}")
 
 
