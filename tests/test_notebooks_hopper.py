@@ -99,4 +99,5 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
     assert f"loaded 1 run(s) from {results / 'td3'}" in out
     assert "training TD3" not in out
     assert "behavior_actor=online: seeds [0]" in out and "reference (defaults): seeds [0]" in out
+    assert "arm - reference: per seed [0.0], mean +0" in out  # the same files in both arms: paired to zero
     assert "ablations without runs here: learning_starts" in out and "hidden_sizes" in out
