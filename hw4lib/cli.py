@@ -111,8 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quality", action="store_true", help="shadows and reflections on (about 4x slower)")
 
     p = sub.add_parser("summary", help="tables and the DDPG-vs-TD3 figure of a results folder",
-                       description="Print the per-seed results table of <root>/ddpg and <root>/td3 as markdown "
-                                   "and write the comparison figure (the README's numbers come from here).")
+                       description="Print the per-seed results table of <root>/ddpg and <root>/td3 as markdown, "
+                                   "compare each arm under <root>/ablations with them, and write the "
+                                   "comparison figure (the README's numbers come from here).")
     p.add_argument("root", type=Path, nargs="?", default=Path("results"), help="folder with ddpg/ and td3/")
     p.add_argument("--figure", type=Path, default=None, help="PNG to write (default: <root>/hopper.png)")
     p.add_argument("--threshold", type=float, default=1500.0, help="return to reach (default: 1500)")
@@ -142,9 +143,11 @@ def _summary(args: argparse.Namespace) -> None:
     if not groups:
         raise ValueError(f"no run folders under {args.root / 'ddpg'} or {args.root / 'td3'}")
     for name, runs in groups.items():
-        print(f"### {name} ({len(runs)} seeds)\n")
+        print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''})\n")
         print(plotting.table_markdown(plotting.results_table(runs, threshold=args.threshold)))
         print()
+        for ablation in plotting.ablations(runs, args.root / "ablations"):
+            print(f"ablation {ablation.name}, first {ablation.budget_steps:,} steps:\n{ablation.summary()}\n")
     figure = args.figure or args.root / "hopper.png"
     plotting.compare_algorithms(groups).savefig(figure, dpi=110)
     print(f"figure: {figure}")

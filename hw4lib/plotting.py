@@ -12,7 +12,9 @@ and nothing else, so a figure can be redrawn from ``results/`` at any time:
 * ``compare_algorithms``: DDPG and TD3 on the same axes;
 * ``results_table`` / ``table_markdown`` / ``display_table``: final returns and
   the steps and wall time to a return threshold, per seed and mean ± std;
-* ``hyperparameter_table``: a run's config with the handout's symbols.
+* ``hyperparameter_table``: a run's config with the handout's symbols;
+* ``ablations`` / ``plot_ablation``: each arm under ``<results>/ablations/``
+  against the reference runs, seed-paired, at the arm's budget.
 
 Figure functions take an optional ``ax``, draw on it (or on a new figure) and
 return the Axes (``compare_algorithms`` returns the Figure); none calls
@@ -22,7 +24,7 @@ return the Axes (``compare_algorithms`` returns the Figure); none calls
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,8 @@ from .runs import CONFIG, Run, load_run
 
 __all__ = [
     "TD3_PAPER_HOPPER",
+    "Ablation",
+    "ablations",
     "Table",
     "bootstrap_band",
     "compare_algorithms",
@@ -47,6 +51,7 @@ __all__ = [
     "load_runs",
     "mean_over_seeds",
     "moving_average",
+    "plot_ablation",
     "plot_evaluations",
     "plot_training_returns",
     "results_table",
@@ -611,3 +616,75 @@ def window_mean(run: Run, last_step: int, evaluations: int = 3) -> float:
     if len(ev) == 0:
         raise ValueError(f"{run.run_dir} has no evaluation at or before step {last_step}")
     return float(np.mean(ev[-evaluations:]))
+
+
+# ---- ablations -------------------------------------------------------------
+@dataclass(frozen=True)
+class Ablation:
+    """One arm against the reference runs, on the seeds both have, both cut at the arm's budget.
+
+    The comparison is fixed in advance: per seed, the mean of the last three
+    deterministic evaluations at or before ``budget_steps`` (``window_mean``).
+    """
+
+    name: str                                  # the arm's folder name
+    changed: dict[str, tuple[Any, Any]]        # agent-config field -> (reference value, arm value)
+    budget_steps: int
+    reference: list[Run]                       # seed order, cut at budget_steps
+    arm: list[Run]
+
+    @property
+    def label(self) -> str:
+        return ", ".join(f"{k}={new}" for k, (_, new) in self.changed.items()) or "no config change"
+
+    @property
+    def seeds(self) -> list[int]:
+        return [run.train_config.seed for run in self.arm]
+
+    def scores(self) -> tuple[np.ndarray, np.ndarray]:
+        """(reference, arm): one last-3-evaluation mean per seed."""
+        return tuple(np.array([window_mean(run, self.budget_steps) for run in group])
+                     for group in (self.reference, self.arm))
+
+    def summary(self) -> str:
+        """Three lines: each side's per-seed scores and mean, then the seed-paired difference."""
+        reference, arm = self.scores()
+        paired = arm - reference
+        spread = f"{paired.std(ddof=1):.0f}" if len(paired) > 1 else "n/a"
+        lines = [f"{label:>26}: seeds {self.seeds}, last-3-evaluation mean per seed "
+                 f"{np.round(scores, 0).tolist()}, mean {scores.mean():.0f}"
+                 for label, scores in (("reference (defaults)", reference), (self.label, arm))]
+        lines.append(f"{'arm - reference':>26}: per seed {np.round(paired, 0).tolist()}, "
+                     f"mean {paired.mean():+.0f} ± {spread} (std over seeds)")
+        return "\n".join(lines)
+
+
+def ablations(reference: Sequence[Run], root: str | Path) -> list[Ablation]:
+    """Every arm under ``root`` (one folder of seed runs each) of the reference runs' algorithm.
+
+    Arms still training are compared at the steps all their seeds have reached;
+    seeds without a reference run are left out, so the comparison stays paired.
+    """
+    _require(reference)
+    by_seed = {run.train_config.seed: run for run in reference}
+    root = Path(root)
+    found = []
+    for arm_dir in sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []:
+        arm = [run for run in load_runs(arm_dir)
+               if run.algo == reference[0].algo and run.train_config.seed in by_seed]
+        if not arm:
+            continue
+        budget = min(trained_so_far(run)[0] for run in arm)
+        found.append(Ablation(arm_dir.name, config_difference(reference[0], arm[0]), budget,
+                              [up_to(by_seed[run.train_config.seed], budget) for run in arm],
+                              [up_to(run, budget) for run in arm]))
+    return found
+
+
+def plot_ablation(ablation: Ablation, ax: Axes | None = None) -> Axes:
+    """Both sides' deterministic evaluation curves (mean and 95% band over the shared seeds)."""
+    ax = _axes(ax, figsize=(7.5, 4.5))
+    plot_evaluations(ablation.reference, ax=ax, label="reference (defaults)", reference=False)
+    plot_evaluations(ablation.arm, ax=ax, label=ablation.label, reference=False)
+    ax.set_title(f"{_algo_name(ablation.arm)} ablation {ablation.name}: first {ablation.budget_steps:,} steps")
+    return ax

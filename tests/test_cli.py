@@ -143,3 +143,26 @@ def test_boolean_flag_switches_flushing_off_and_resume_extends(tmp_path):
     assert main(["resume", str(run_dir), "--total-steps", str(config["total_steps"] + 200), "--no-progress"]) == 0
     assert json.loads((run_dir / "config.json").read_text())["train"]["total_steps"] == config["total_steps"] + 200
     assert (run_dir / "final.pt").exists()
+
+
+def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_path, capsys):
+    import json
+    import shutil
+
+    root = tmp_path / "results"
+    assert main(["train", "--algo", "td3", *SMALL, "--run-dir", str(root / "td3" / "seed0")]) == 0
+    arm = root / "ablations" / "td3-online" / "seed0"
+    shutil.copytree(root / "td3" / "seed0", arm)
+    config = json.loads((arm / "config.json").read_text())
+    config["agent"]["behavior_actor"] = "online"
+    (arm / "config.json").write_text(json.dumps(config))
+    capsys.readouterr()
+
+    assert main(["summary", str(root)]) == 0
+    out = capsys.readouterr().out
+    assert "### TD3 (1 seed)" in out and "| seed | last eval step | final eval return" in out
+    assert "ablation td3-online, first 400 steps:" in out
+    assert "arm - reference: per seed [0.0], mean +0" in out  # the same files on both sides
+    assert (root / "hopper.png").stat().st_size > 0
+    assert main(["summary", str(tmp_path / "empty")]) == 2
+    assert capsys.readouterr().err.startswith("error: no run folders under")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import dataclasses
 import shutil
 import subprocess
@@ -248,3 +249,40 @@ def test_config_difference_names_only_the_changed_fields(runs) -> None:
     assert plotting.config_difference(run, run) == {}
     assert plotting.config_difference(run, arm) == {"behavior_actor": ("target", "online"),
                                                     "learning_starts": (run.agent_config.learning_starts, 0)}
+
+
+def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_path) -> None:
+    # one arm: seed 3 of the reference with behavior_actor changed and every evaluation 10 higher, plus a
+    # seed the reference lacks (left out); its metadata and CSVs end at step 200 (the arm's budget)
+    arm_dir = tmp_path / "ablations" / "td3-online"
+    for seed, source in ((3, run_root / "seed3"), (99, run_root / "seed10")):
+        shutil.copytree(source, arm_dir / f"seed{seed}")
+        config_path = arm_dir / f"seed{seed}" / "config.json"
+        config = json.loads(config_path.read_text())
+        config["agent"]["behavior_actor"] = "online"
+        config["train"]["seed"] = seed
+        config_path.write_text(json.dumps(config))
+        for name in ("evaluations.csv", "episodes.csv"):
+            rows = [r for r in read_rows(arm_dir / f"seed{seed}" / name) if int(r["step"]) <= 200]
+            for r in rows if name == "evaluations.csv" else []:
+                r["mean_return"] = str(float(r["mean_return"]) + 10.0)
+            with open(arm_dir / f"seed{seed}" / name, "w", newline="") as f:
+                writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+                writer.writeheader()
+                writer.writerows(rows)
+        metadata_path = arm_dir / f"seed{seed}" / "metadata.json"
+        metadata_path.write_text(json.dumps({**json.loads(metadata_path.read_text()), "step": 200}))
+    (tmp_path / "ablations" / "not-a-run").mkdir()
+
+    (ablation,) = plotting.ablations(runs, tmp_path / "ablations")
+    assert ablation.name == "td3-online" and ablation.seeds == [3]
+    assert ablation.changed == {"behavior_actor": ("target", "online")}
+    assert ablation.budget_steps == 200
+    assert ablation.reference[0].evaluations["step"].max() == 200  # the reference is cut at the arm's budget
+    reference, arm = ablation.scores()
+    expected = np.mean(runs[0].evaluations["mean_return"][runs[0].evaluations["step"] <= 200][-3:])
+    assert reference[0] == pytest.approx(expected) and arm[0] == pytest.approx(expected + 10.0)
+    text = ablation.summary()
+    assert "behavior_actor=online: seeds [3]" in text and "arm - reference: per seed [10.0], mean +10" in text
+    assert plotting.plot_ablation(ablation).get_title() == "TD3 ablation td3-online: first 200 steps"
+    assert plotting.ablations(runs, tmp_path / "missing") == []
