@@ -104,16 +104,23 @@ class DDPG:
         return loss, {"actor_loss": loss.detach()}
 
     # ---- one step of the algorithm --------------------------------------
+    def _forward_dtype(self) -> torch.autocast:
+        """bfloat16 matrix products for the losses' forward passes when asked (their backward follows
+        suit); a no-op for float32. Parameters, gradients and Adam stay float32 either way."""
+        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.config.update_dtype == "bfloat16")
+
     def update(self, batch: Batch) -> dict[str, float]:
         """Critic step, then (when due) actor step and soft target updates."""
-        critic_loss, info = self.critic_loss(batch)
+        with self._forward_dtype():
+            critic_loss, info = self.critic_loss(batch)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_opt.step()
         self.updates += 1
 
         if self.actor_update_due():
-            actor_loss, actor_info = self.actor_loss(batch)
+            with self._forward_dtype():
+                actor_loss, actor_info = self.actor_loss(batch)
             self.actor_opt.zero_grad(set_to_none=True)
             # gradient only into θ: the critics' .grad stay untouched by the actor step
             actor_loss.backward(inputs=list(self.actor.parameters()))

@@ -18,6 +18,7 @@ from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any, Literal
 
 BEHAVIOR_ACTORS = ("target", "online")
+UPDATE_DTYPES = ("float32", "bfloat16")
 
 
 def _field(default: Any, help: str) -> Any:
@@ -62,6 +63,9 @@ class DDPGConfig:
     behavior_actor: Literal["target", "online"] = _field(
         "target",
         "deviation switch: 'target' explores with μ(s; θ_tar) as the handout, 'online' with μ(s; θ) as the papers")
+    update_dtype: Literal["float32", "bfloat16"] = _field(
+        "float32", "'bfloat16' runs the update's forward passes under torch.autocast (faster matrix products on "
+                   "CPUs with AMX/AVX-512 bf16); parameters, Adam, acting and evaluation stay float32")
 
     def __post_init__(self) -> None:
         _check(isinstance(self.gamma, (int, float)) and 0.0 <= self.gamma < 1.0,
@@ -81,6 +85,8 @@ class DDPGConfig:
             _positive_int("each of hidden_sizes", width)
         _check(self.behavior_actor in BEHAVIOR_ACTORS,
                f"behavior_actor must be one of {', '.join(BEHAVIOR_ACTORS)}; got {self.behavior_actor!r}")
+        _check(self.update_dtype in UPDATE_DTYPES,
+               f"update_dtype must be one of {', '.join(UPDATE_DTYPES)}; got {self.update_dtype!r}")
 
     @property
     def algo(self) -> str:

@@ -8,6 +8,8 @@ It gets the agent's weights, the same batch and the same smoothing noise (drawn
 from a copy of the agent's generator), then both take one full update.
 """
 
+import dataclasses
+
 import pytest
 import torch
 from torch import nn
@@ -174,3 +176,26 @@ def test_critic_slice_gives_the_same_first_critic():
     agent = make_agent(SPEC, TD3Config(hidden_sizes=HIDDEN), seed=0)
     b = make_batch(0)
     torch.testing.assert_close(agent.critic(b.obs, b.action, critics=slice(0, 1))[0], agent.critic(b.obs, b.action)[0])
+
+
+
+def flat_grads(params):
+    return torch.cat([p.grad.reshape(-1) for p in params])
+
+
+@pytest.mark.parametrize("config", [
+    DDPGConfig(hidden_sizes=HIDDEN, tau=0.1, gamma=0.9),
+    TD3Config(hidden_sizes=HIDDEN, tau=0.1, gamma=0.9, policy_delay=1),  # n = 1: the actor steps too
+], ids=["ddpg", "td3"])
+def test_bfloat16_update_is_the_float32_update_to_bfloat16_precision(config):
+    fp32, bf16 = perturbed_agent(config), perturbed_agent(dataclasses.replace(config, update_dtype="bfloat16"))
+    batch = make_batch(0)
+    info32, info16 = fp32.update(batch), bf16.update(batch)  # same weights, batch and smoothing noise
+    for key in ("critic_loss", "actor_loss", "q"):
+        assert info16[key] == pytest.approx(info32[key], rel=3e-2, abs=1e-3), key
+    assert info16["critic_loss"] != info32["critic_loss"]  # bfloat16 products really ran
+    for net in ("critic", "actor"):
+        g32, g16 = (flat_grads(getattr(agent, net).parameters()) for agent in (fp32, bf16))
+        assert torch.nn.functional.cosine_similarity(g32, g16, dim=0) > 0.99, net
+    for module in (bf16.actor, bf16.critic, bf16.actor_target, bf16.critic_target):
+        assert all(p.dtype == torch.float32 for p in module.parameters())  # only the products were bf16
