@@ -8,9 +8,11 @@ other processes hits all of them alike:
 * update-only throughput of our DDPG and TD3 (256-256, batch 256) on a filled
   buffer at 1 and 2 torch threads, with the FLOPs of one update counted from the
   layer sizes (``update_flops``) and the fraction of the matmul roofline reached;
+  also with ``update_dtype='bfloat16'`` (opt-in autocast) at 1 thread;
 * full training throughput on Hopper-v5 (env steps/s, one gradient step per
-  env step) of the real ``hw4lib.train`` loop and of SB3's ``model.learn``,
-  configured identically, measured over a window after warm-up;
+  env step) of the real ``hw4lib.train`` loop (float32, and bfloat16 updates) and
+  of SB3's ``model.learn``, configured identically, measured over a window after
+  warm-up;
 * aggregate env steps/s of two seeds trained at once with
   ``python -m hw4lib train --seeds 0 1 --workers 2``.
 
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import os
 import platform
@@ -51,11 +54,12 @@ LR = 3e-4
 HOPPER = EnvSpec("Hopper-v5", obs_dim=11, act_dim=3, action_low=(-1.0,) * 3, action_high=(1.0,) * 3)
 
 
-def agent_config(algo: str, learning_starts: int = 1000, buffer_size: int = 100_000) -> DDPGConfig:
+def agent_config(algo: str, learning_starts: int = 1000, buffer_size: int = 100_000,
+                 update_dtype: str = "float32", hidden=HIDDEN) -> DDPGConfig:
     """Ours, set up like the SB3 baseline below (SB3 explores with the online actor)."""
-    common = dict(hidden_sizes=HIDDEN, batch_size=BATCH, actor_lr=LR, critic_lr=LR, tau=0.005, gamma=0.99,
+    common = dict(hidden_sizes=hidden, batch_size=BATCH, actor_lr=LR, critic_lr=LR, tau=0.005, gamma=0.99,
                   exploration_noise=0.1, learning_starts=learning_starts, buffer_size=buffer_size,
-                  behavior_actor="online")
+                  behavior_actor="online", update_dtype=update_dtype)
     if algo == "td3":
         return TD3Config(**common, target_noise=0.2, noise_clip=0.5, policy_delay=2)
     return DDPGConfig(**common)
@@ -116,27 +120,33 @@ def filled_buffer(n: int = 50_000) -> ReplayBuffer:
 
 
 def update_throughput(rounds: int, seconds: float) -> dict:
-    """updates/s (median over rounds) of ours per (algo, threads); the four cases alternate each round.
+    """updates/s (median over rounds) of ours per case, keyed "algo/threads" (float32) and
+    "algo/1/bf16", and TD3 at the shipped 400-300 network ("td3-400-300/1", "td3-400-300/1/bf16");
+    the cases alternate each round.
 
     Each timing runs for ``seconds`` rather than a fixed count, so that a case slowed down by
     other processes (two threads on two busy cores can be 50x slower) cannot stall the benchmark.
     """
     buffer = filled_buffer()
-    cases = [(algo, threads) for algo in ("ddpg", "td3") for threads in (1, 2)]
-    agents = {algo: make_agent(HOPPER, agent_config(algo), seed=0) for algo in ("ddpg", "td3")}
-    samples: dict = {case: [] for case in cases}
+    cases = {f"{algo}/{threads}": (algo, threads, "float32", HIDDEN) for algo in ("ddpg", "td3") for threads in (1, 2)}
+    cases |= {f"{algo}/1/bf16": (algo, 1, "bfloat16", HIDDEN) for algo in ("ddpg", "td3")}
+    cases |= {f"td3-400-300/1{tag}": ("td3", 1, dtype, (400, 300)) for tag, dtype in (("", "float32"),
+                                                                                       ("/bf16", "bfloat16"))}
+    agents = {key: make_agent(HOPPER, agent_config(algo, update_dtype=dtype, hidden=hidden), seed=0)
+              for key, (algo, _, dtype, hidden) in cases.items()}
+    samples: dict = {key: [] for key in cases}
     for r in range(rounds + 1):  # round 0 warms up
-        for algo, threads in cases:
+        for key, (algo, threads, dtype, hidden) in cases.items():
             torch.set_num_threads(threads)
-            agent, n = agents[algo], 0
+            agent, n = agents[key], 0
             t = time.perf_counter()
             while n < 3 or time.perf_counter() - t < seconds:
                 agent.update(buffer.sample(BATCH))  # sampling is part of a real update step
                 n += 1
             if r:
-                samples[(algo, threads)].append(n / (time.perf_counter() - t))
+                samples[key].append(n / (time.perf_counter() - t))
     torch.set_num_threads(1)
-    return {f"{algo}/{threads}": statistics.median(samples[(algo, threads)]) for algo, threads in cases}
+    return {key: statistics.median(values) for key, values in samples.items()}
 
 
 # ---- full training throughput --------------------------------------------------
@@ -147,11 +157,12 @@ def window_rate(rows: list[tuple[int, float]], start: int, end: int) -> float:
     return (s1 - s0) / (w1 - w0)
 
 
-def ours_train_rate(algo: str, threads: int, seed: int, learning_starts: int, warm: int, window: int) -> float:
+def ours_train_rate(algo: str, threads: int, seed: int, learning_starts: int, warm: int, window: int,
+                    update_dtype: str = "float32") -> float:
     total = learning_starts + warm + window
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / "run"
-        train(agent_config(algo, learning_starts),
+        train(agent_config(algo, learning_starts, update_dtype=update_dtype),
               TrainConfig(env_id="Hopper-v5", total_steps=total, seed=seed, eval_every=total, eval_episodes=1,
                           checkpoint_every=10 * total, torch_threads=threads),
               run_dir, progress=False)
@@ -201,15 +212,16 @@ def sb3_train_rate(algo: str, threads: int, seed: int, learning_starts: int, war
 
 
 def train_throughput(rounds: int, threads_list: list[int], learning_starts: int, warm: int, window: int) -> dict:
-    """env steps/s, median over rounds; ours and SB3 alternate within every round."""
+    """env steps/s, median over rounds; ours (float32, bfloat16 updates) and SB3 alternate within every round."""
+    bf16 = functools.partial(ours_train_rate, update_dtype="bfloat16")
     samples: dict = {}
     for r in range(rounds):
         for threads in threads_list:
             for algo in ("ddpg", "td3"):
-                for who, fn in (("ours", ours_train_rate), ("sb3", sb3_train_rate)):
+                for who, fn in (("ours", ours_train_rate), ("ours-bf16", bf16), ("sb3", sb3_train_rate)):
                     rate = fn(algo, threads, r, learning_starts, warm, window)
                     samples.setdefault(f"{who}/{algo}/{threads}", []).append(rate)
-                    print(f"  round {r} {who:4s} {algo:4s} {threads} thread(s): {rate:6.1f} env steps/s", flush=True)
+                    print(f"  round {r} {who:9s} {algo:4s} {threads} thread(s): {rate:6.1f} env steps/s", flush=True)
     torch.set_num_threads(1)
     return {k: statistics.median(v) for k, v in samples.items()}
 
@@ -270,16 +282,21 @@ def main() -> None:
              "| measure | threads | DDPG | TD3 |", "|---|---|---|---|"]
     for t in (1, 2):
         lines.append(f"| ours, updates/s (filled buffer) | {t} | {updates[f'ddpg/{t}']:.0f} | {updates[f'td3/{t}']:.0f} |")
+    lines.append(f"| ours, bfloat16 updates/s (filled buffer) | 1 | {updates['ddpg/1/bf16']:.0f} | "
+                 f"{updates['td3/1/bf16']:.0f} |")
+    lines.append(f"| ours at the shipped 400-300, updates/s, float32 / bfloat16 | 1 | - | "
+                 f"{updates['td3-400-300/1']:.0f} / {updates['td3-400-300/1/bf16']:.0f} |")
     lines.append(f"| GFLOP per update (matmuls) | - | {flops['ddpg'] / 1e9:.3f} | {flops['td3'] / 1e9:.3f} |")
     for t in (1, 2):
         frac = {a: updates[f"{a}/{t}"] * flops[a] / 1e9 / peak[t] for a in ("ddpg", "td3")}
         lines.append(f"| fraction of fp32 matmul roofline | {t} | {frac['ddpg']:.0%} | {frac['td3']:.0%} |")
     for t in train_threads:
-        for who in ("ours", "sb3"):
+        for who in ("ours", "ours-bf16", "sb3"):
             lines.append(f"| {who}, Hopper-v5 env steps/s (training) | {t} | "
                          f"{training[f'{who}/ddpg/{t}']:.0f} | {training[f'{who}/td3/{t}']:.0f} |")
-        lines.append(f"| ratio ours / SB3 | {t} | {training[f'ours/ddpg/{t}'] / training[f'sb3/ddpg/{t}']:.2f} | "
-                     f"{training[f'ours/td3/{t}'] / training[f'sb3/td3/{t}']:.2f} |")
+        for who in ("ours", "ours-bf16"):
+            lines.append(f"| ratio {who} / SB3 | {t} | {training[f'{who}/ddpg/{t}'] / training[f'sb3/ddpg/{t}']:.2f} | "
+                         f"{training[f'{who}/td3/{t}'] / training[f'sb3/td3/{t}']:.2f} |")
     lines.append(f"| ours, 2 seeds at once (--workers 2), aggregate env steps/s | 1 each | - | {sweep['aggregate']:.0f} |")
     table = "\n".join(lines)
     print("\n" + table)
@@ -299,8 +316,8 @@ def main() -> None:
         "roofline_fraction": {f"{a}/{t}": updates[f"{a}/{t}"] * flops[a] / 1e9 / peak[t]
                               for a in ("ddpg", "td3") for t in (1, 2)},
         "train_env_steps_per_second": training,
-        "ratio_ours_over_sb3": {k.removeprefix("ours/"): v / training["sb3/" + k.removeprefix("ours/")]
-                                for k, v in training.items() if k.startswith("ours/")},
+        "ratio_over_sb3": {k: v / training["sb3/" + k.split("/", 1)[1]]
+                           for k, v in training.items() if not k.startswith("sb3/")},
         "two_seeds_td3": sweep,
         "table": table,
         "elapsed_s": time.time() - started,
