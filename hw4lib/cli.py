@@ -147,7 +147,7 @@ def _summary(args: argparse.Namespace) -> None:
         print(plotting.table_markdown(plotting.results_table(runs, threshold=args.threshold)))
         print()
         for ablation in plotting.ablations(runs, args.root / "ablations"):
-            print(f"ablation {ablation.name}, first {ablation.budget_steps:,} steps:\n{ablation.summary()}\n")
+            print(f"{ablation.table()}\n")
     figure = args.figure or args.root / "hopper.png"
     plotting.compare_algorithms(groups).savefig(figure, dpi=110)
     print(f"figure: {figure}")

@@ -624,7 +624,8 @@ class Ablation:
     """One arm against the reference runs, on the seeds both have, both cut at the arm's budget.
 
     The comparison is fixed in advance: per seed, the mean of the last three
-    deterministic evaluations at or before ``budget_steps`` (``window_mean``).
+    deterministic evaluations at or before ``budget_steps`` (``window_mean``);
+    ``table`` shows it with the seed-paired differences.
     """
 
     name: str                                  # the arm's folder name
@@ -646,17 +647,22 @@ class Ablation:
         return tuple(np.array([window_mean(run, self.budget_steps) for run in group])
                      for group in (self.reference, self.arm))
 
-    def summary(self) -> str:
-        """Three lines: each side's per-seed scores and mean, then the seed-paired difference."""
+    def table(self) -> Table:
+        """Per seed: each side's score and the seed-paired difference; then mean ± std over seeds."""
         reference, arm = self.scores()
         paired = arm - reference
-        spread = f"{paired.std(ddof=1):.0f}" if len(paired) > 1 else "n/a"
-        lines = [f"{label:>26}: seeds {self.seeds}, last-3-evaluation mean per seed "
-                 f"{np.round(scores, 0).tolist()}, mean {scores.mean():.0f}"
-                 for label, scores in (("reference (defaults)", reference), (self.label, arm))]
-        lines.append(f"{'arm - reference':>26}: per seed {np.round(paired, 0).tolist()}, "
-                     f"mean {paired.mean():+.0f} ± {spread} (std over seeds)")
-        return "\n".join(lines)
+
+        def spread(values: np.ndarray, sign: str = "") -> str:
+            std = f" ± {values.std(ddof=1):.1f}" if len(values) > 1 else ""
+            return f"{values.mean():{sign}.1f}{std}"
+
+        header = ["seed", "reference (defaults)", self.label, "arm - reference"]
+        cells = [[str(seed), f"{r:.1f}", f"{a:.1f}", f"{d:+.1f}"]
+                 for seed, r, a, d in zip(self.seeds, reference, arm, paired)]
+        cells.append(["mean ± std", spread(reference), spread(arm), spread(paired, "+")])
+        caption = (f"Ablation {self.name}: mean of the last three deterministic evaluations up to step "
+                   f"{self.budget_steps:,}, per seed; std over seeds.")
+        return _tabular(header, cells, caption=caption)
 
 
 def ablations(reference: Sequence[Run], root: str | Path) -> list[Ablation]:

@@ -161,8 +161,8 @@ def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_p
     assert main(["summary", str(root)]) == 0
     out = capsys.readouterr().out
     assert "### TD3 (1 seed)" in out and "| seed | last eval step | final eval return" in out
-    assert "ablation td3-online, first 400 steps:" in out
-    assert "arm - reference: per seed [0.0], mean +0" in out  # the same files on both sides
+    assert "Ablation td3-online: mean of the last three deterministic evaluations up to step 400" in out
+    assert "| mean ± std |" in out and out.count("| +0.0 |") == 2  # the same files on both sides: seed, mean
     assert (root / "hopper.png").stat().st_size > 0
     assert main(["summary", str(tmp_path / "empty")]) == 2
     assert capsys.readouterr().err.startswith("error: no run folders under")

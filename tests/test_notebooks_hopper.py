@@ -98,6 +98,6 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
     out = text(nb)
     assert f"loaded 1 run(s) from {results / 'td3'}" in out
     assert "training TD3" not in out
-    assert "behavior_actor=online: seeds [0]" in out and "reference (defaults): seeds [0]" in out
-    assert "arm - reference: per seed [0.0], mean +0" in out  # the same files in both arms: paired to zero
+    assert "| seed | reference (defaults) | behavior_actor=online | arm - reference |" in out
+    assert out.count("| +0.0 |") == 2  # the same files in both arms: paired to zero (seed 0 and the mean)
     assert "ablations without runs here: learning_starts" in out and "hidden_sizes" in out
