@@ -47,7 +47,7 @@ def text(nb: nbformat.NotebookNode) -> str:
     return "".join(o.get("text", "") for o in outputs(nb) if o["output_type"] == "stream")
 
 
-def check_executed(nb: nbformat.NotebookNode) -> None:
+def check_executed(nb: nbformat.NotebookNode, ablations: int = 0) -> None:
     outs = outputs(nb)
     assert not [o for o in outs if o["output_type"] == "error"]
     pngs = [o for o in outs if "image/png" in o.get("data", {})]
@@ -55,8 +55,8 @@ def check_executed(nb: nbformat.NotebookNode) -> None:
     videos = [o for o in outs if "<video" in o.get("data", {}).get("text/html", "")]
     assert len(videos) == 1 and "image/png" in videos[0]["data"], "the video output must carry a PNG filmstrip too"
     latex = [o["data"]["text/latex"] for o in outs if "text/latex" in o.get("data", {})]
-    # hyperparameters, results, critic bias
-    assert len(latex) == 3 and all(r"\begin{tabular}" in t for t in latex)
+    # hyperparameters, results, critic bias, then one table per ablation arm
+    assert len(latex) == 3 + ablations and all(r"\begin{tabular}" in t for t in latex)
     assert "critic estimate" in latex[2] and "seeds whose final evaluation is below half of their best" in text(nb)
     assert "offscreen rendering backend:" in text(nb)
 
@@ -94,10 +94,12 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
     (arm / "seed0" / "config.json").write_text(json.dumps(config))
 
     nb, _ = execute(NAMES["td3"], {"HW4_TRAIN_STEPS": None, "HW4_RESULTS": str(results)})
-    check_executed(nb)
+    check_executed(nb, ablations=1)
     out = text(nb)
+    (table,) = [o["data"]["text/plain"] for o in outputs(nb) if "Ablation td3-online" in o.get("data", {}).get(
+        "text/plain", "")]
     assert f"loaded 1 run(s) from {results / 'td3'}" in out
     assert "training TD3" not in out
-    assert "| seed | reference (defaults) | behavior_actor=online | arm - reference |" in out
-    assert out.count("| +0.0 |") == 2  # the same files in both arms: paired to zero (seed 0 and the mean)
+    assert "| seed | reference (defaults) | behavior_actor=online | arm - reference |" in table
+    assert table.count("| +0.0 |") == 2  # the same files in both arms: paired to zero (seed 0 and the mean)
     assert "ablations without runs here: learning_starts" in out and "hidden_sizes" in out
