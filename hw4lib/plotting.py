@@ -659,9 +659,12 @@ class Ablation:
         header = ["seed", "reference (defaults)", self.label, "arm - reference"]
         cells = [[str(seed), f"{r:.1f}", f"{a:.1f}", f"{d:+.1f}"]
                  for seed, r, a, d in zip(self.seeds, reference, arm, paired)]
-        cells.append(["mean ± std", spread(reference), spread(arm), spread(paired, "+")])
+        difference = spread(paired, "+")
+        if len(paired) > 1 and paired.std(ddof=1) > 0:  # paired t statistic, len(paired) - 1 degrees of freedom
+            difference += f" (t = {paired.mean() / (paired.std(ddof=1) / np.sqrt(len(paired))):.2f})"
+        cells.append(["mean ± std", spread(reference), spread(arm), difference])
         caption = (f"Ablation {self.name}: mean of the last three deterministic evaluations up to step "
-                   f"{self.budget_steps:,}, per seed; std over seeds.")
+                   f"{self.budget_steps:,}, per seed; std over seeds; t: paired t statistic of the differences.")
         return _tabular(header, cells, caption=caption)
 
 
