@@ -671,8 +671,9 @@ class Ablation:
 def ablations(reference: Sequence[Run], root: str | Path) -> list[Ablation]:
     """Every arm under ``root`` (one folder of seed runs each) of the reference runs' algorithm.
 
-    Arms still training are compared at the steps all their seeds have reached;
-    seeds without a reference run are left out, so the comparison stays paired.
+    Arms still training are compared at the steps all their seeds have reached; seeds
+    without a reference run, or without an evaluation yet, are left out, so the
+    comparison stays paired.
     """
     _require(reference)
     by_seed = {run.train_config.seed: run for run in reference}
@@ -680,7 +681,8 @@ def ablations(reference: Sequence[Run], root: str | Path) -> list[Ablation]:
     found = []
     for arm_dir in sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []:
         arm = [run for run in load_runs(arm_dir)
-               if run.algo == reference[0].algo and run.train_config.seed in by_seed]
+               if run.algo == reference[0].algo and run.train_config.seed in by_seed
+               and len(run.evaluations["step"])]
         if not arm:
             continue
         budget = min(trained_so_far(run)[0] for run in arm)

@@ -273,6 +273,10 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
         metadata_path = arm_dir / f"seed{seed}" / "metadata.json"
         metadata_path.write_text(json.dumps({**json.loads(metadata_path.read_text()), "step": 200}))
     (tmp_path / "ablations" / "not-a-run").mkdir()
+    shutil.copytree(arm_dir / "seed3", arm_dir / "seed10")  # a seed that has just started: no evaluation yet
+    (arm_dir / "seed10" / "evaluations.csv").write_text("step,mean_return,std_return,returns,wall_time\n")
+    config = json.loads((arm_dir / "seed10" / "config.json").read_text())
+    (arm_dir / "seed10" / "config.json").write_text(json.dumps({**config, "train": {**config["train"], "seed": 10}}))
 
     (ablation,) = plotting.ablations(runs, tmp_path / "ablations")
     assert ablation.name == "td3-online" and ablation.seeds == [3]
