@@ -39,10 +39,12 @@ class Actor(nn.Module):
 
     def __init__(self, obs_dim: int, act_dim: int, hidden_sizes: Sequence[int]):
         super().__init__()
-        self.net = mlp([obs_dim, *hidden_sizes, act_dim], nn.Tanh())
+        self.net = mlp([obs_dim, *hidden_sizes, act_dim])
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.net(obs)
+        # tanh in float32 (a no-op cast without autocast): in bfloat16 a tanh past about ±3 rounds to
+        # exactly ±1, its gradient 1 - μ² to 0, and the actor stops learning for good
+        return torch.tanh(self.net(obs).float())
 
 
 class Critic(nn.Module):
@@ -66,11 +68,13 @@ class Critic(nn.Module):
         if critics != slice(None):  # slice only when asked: a slice's backward copies the gradient into zeros
             weights, biases = [w[critics] for w in weights], [b[critics] for b in biases]
         h = x.expand(weights[0].shape[0], *x.shape)  # every critic sees the same (B, in) input; a view, no copy
-        for i, (w, b) in enumerate(zip(weights, biases)):
-            h = torch.baddbmm(b, h, w)  # (K, B, in) @ (K, in, out) + (K, 1, out)
-            if i < len(weights) - 1:
-                h = h.relu_()  # in place is safe: baddbmm's backward needs its inputs, not its output
-        return h.squeeze(-1)
+        for w, b in zip(weights[:-1], biases[:-1]):
+            h = torch.baddbmm(b, h, w).relu_()  # (K, B, in) @ (K, in, out) + (K, 1, out); in place is safe:
+            # baddbmm's backward needs its inputs, not its output
+        # the output layer always in float32: bfloat16 keeps 8 significant bits, so a Q value near 300
+        # would be rounded to a multiple of 2, coarser than the TD errors it is trained on
+        with torch.autocast("cpu", enabled=False):
+            return torch.baddbmm(biases[-1], h.float(), weights[-1]).squeeze(-1)
 
 
 @torch.no_grad()

@@ -199,3 +199,23 @@ def test_bfloat16_update_is_the_float32_update_to_bfloat16_precision(config):
         assert torch.nn.functional.cosine_similarity(g32, g16, dim=0) > 0.99, net
     for module in (bf16.actor, bf16.critic, bf16.actor_target, bf16.critic_target):
         assert all(p.dtype == torch.float32 for p in module.parameters())  # only the products were bf16
+
+
+def test_bfloat16_actor_still_learns_where_tanh_saturates():
+    # pre-activation 5 on every output: tanh(5) = 0.99991 in float32 but exactly 1 in bfloat16, whose
+    # gradient 1 - μ² is 0; the actor's tanh must stay float32 or such an actor never moves again
+    agent = make_agent(SPEC, TD3Config(hidden_sizes=HIDDEN, update_dtype="bfloat16", policy_delay=1), seed=0)
+    last = linears(agent.actor.net)[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(5.0)
+    agent.update(make_batch(0))
+    assert last.bias.grad is not None and last.bias.grad.abs().min() > 0
+
+
+def test_critic_output_layer_is_float32_under_autocast():
+    agent = make_agent(SPEC, TD3Config(hidden_sizes=HIDDEN), seed=0)
+    b = make_batch(0)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        q, mu = agent.critic(b.obs, b.action), agent.actor(b.obs)
+    assert q.dtype == torch.float32 and mu.dtype == torch.float32
