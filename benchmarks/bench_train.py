@@ -136,7 +136,7 @@ def update_throughput(rounds: int, seconds: float) -> dict:
               for key, (algo, _, dtype, hidden) in cases.items()}
     samples: dict = {key: [] for key in cases}
     for r in range(rounds + 1):  # round 0 warms up
-        for key, (algo, threads, dtype, hidden) in cases.items():
+        for key, (_, threads, _, _) in cases.items():
             torch.set_num_threads(threads)
             agent, n = agents[key], 0
             t = time.perf_counter()

@@ -401,9 +401,7 @@ def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episod
 
     def stats(key: str) -> tuple[float, float] | None:
         values = np.array([r[key] for r in rows if r[key] is not None], dtype=float)
-        if len(values) == 0:
-            return None
-        return float(values.mean()), float(values.std(ddof=1)) if len(values) > 1 else 0.0
+        return _mean_std(values) if len(values) else None
 
     summary: dict[str, Any] = {"seed": "mean ± std", "algo": rows[0]["algo"], "threshold": threshold,
                                "reached": f"{sum(r['reached'] for r in rows)}/{len(rows)}", "status": ""}
@@ -412,6 +410,11 @@ def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episod
         summary[key] = stats(key)
     rows.append(summary)
     return rows
+
+
+def _mean_std(values: np.ndarray) -> tuple[float, float]:
+    """Mean and sample standard deviation over seeds (0 for a single seed)."""
+    return float(values.mean()), float(values.std(ddof=1)) if len(values) > 1 else 0.0
 
 
 def _seconds(value: float) -> str:
@@ -653,15 +656,16 @@ class Ablation:
         paired = arm - reference
 
         def spread(values: np.ndarray, sign: str = "") -> str:
-            std = f" ± {values.std(ddof=1):.1f}" if len(values) > 1 else ""
-            return f"{values.mean():{sign}.1f}{std}"
+            mean, std = _mean_std(values)
+            return f"{mean:{sign}.1f}" + (f" ± {std:.1f}" if len(values) > 1 else "")
 
         header = ["seed", "reference (defaults)", self.label, "arm - reference"]
         cells = [[str(seed), f"{r:.1f}", f"{a:.1f}", f"{d:+.1f}"]
                  for seed, r, a, d in zip(self.seeds, reference, arm, paired)]
         difference = spread(paired, "+")
-        if len(paired) > 1 and paired.std(ddof=1) > 0:  # paired t statistic, len(paired) - 1 degrees of freedom
-            difference += f" (t = {paired.mean() / (paired.std(ddof=1) / np.sqrt(len(paired))):.2f})"
+        mean, std = _mean_std(paired)
+        if std > 0:  # paired t statistic, len(paired) - 1 degrees of freedom
+            difference += f" (t = {mean / (std / np.sqrt(len(paired))):.2f})"
         cells.append(["mean ± std", spread(reference), spread(arm), difference])
         caption = (f"Ablation {self.name}: mean of the last three deterministic evaluations up to step "
                    f"{self.budget_steps:,}, per seed; std over seeds; t: paired t statistic of the differences.")
