@@ -117,6 +117,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("root", type=Path, nargs="?", default=Path("results"), help="folder with ddpg/ and td3/")
     p.add_argument("--figure", type=Path, default=None, help="PNG to write (default: <root>/hopper.png)")
     p.add_argument("--threshold", type=float, default=1500.0, help="return to reach (default: 1500)")
+    p.add_argument("--at-step", type=int, default=None, metavar="STEP",
+                   help="per-seed tables of the runs as they stood at this env step (default: their end); "
+                        "the ablations and the figure are unchanged")
 
     p = sub.add_parser("report", help="build the submission: the PDF and the single .py",
                        description="Execute every notebook headless, join them in handout order behind a title "
@@ -142,9 +145,13 @@ def _summary(args: argparse.Namespace) -> None:
     groups = {name: runs for name, runs in groups.items() if runs}
     if not groups:
         raise ValueError(f"no run folders under {args.root / 'ddpg'} or {args.root / 'td3'}")
+    if args.at_step is not None and args.at_step <= 0:
+        raise ValueError(f"--at-step must be a positive number of env steps, got {args.at_step}")
     for name, runs in groups.items():
-        print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''})\n")
-        print(plotting.table_markdown(plotting.results_table(runs, threshold=args.threshold)))
+        at = "" if args.at_step is None else f", at step {args.at_step:,}"
+        print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''}{at})\n")
+        shown = runs if args.at_step is None else [plotting.up_to(run, args.at_step) for run in runs]
+        print(plotting.table_markdown(plotting.results_table(shown, threshold=args.threshold)))
         print()
         for ablation in plotting.ablations(runs, args.root / "ablations"):
             print(f"{ablation.table()}\n")

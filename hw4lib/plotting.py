@@ -597,14 +597,19 @@ def up_to(run: Run, step: int) -> Run:
     """The run as it stood at env step ``step``: episodes and evaluations after it dropped.
 
     For comparing runs of different lengths at the same budget (an ablation arm
-    trained for 100k steps against reference runs of 150k)."""
+    trained for 100k steps against reference runs of 150k, or the 300k table of
+    runs extended to 400k). The steps and wall time trained are the cut run's too."""
     from dataclasses import replace
 
     def keep(table: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
         return {k: [x for x, m in zip(v, mask) if m] if isinstance(v, list) else v[mask] for k, v in table.items()}
 
-    return replace(run, episodes=keep(run.episodes, run.episodes["step"] <= step),
-                   evaluations=keep(run.evaluations, run.evaluations["step"] <= step))
+    episodes = keep(run.episodes, run.episodes["step"] <= step)
+    evaluations = keep(run.evaluations, run.evaluations["step"] <= step)
+    metadata = run.metadata
+    if trained_so_far(run)[0] > step:  # metadata.json speaks of the whole run: let the kept rows tell
+        metadata = {**metadata, "step": 0, "wall_time": 0.0}
+    return replace(run, metadata=metadata, episodes=episodes, evaluations=evaluations)
 
 
 def config_difference(reference: Run, arm: Run) -> dict[str, tuple[Any, Any]]:

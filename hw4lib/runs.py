@@ -21,6 +21,8 @@ import json
 import os
 import sys
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -41,6 +43,36 @@ FORMAT_VERSION = 1
 
 class RunFolderError(ValueError):
     """A run folder that is missing, foreign, incomplete or corrupted."""
+
+
+@contextmanager
+def one_trainer(run_dir: Path) -> Iterator[None]:
+    """Hold ``run_dir`` (made if missing) for one training process at a time.
+
+    A second ``train`` or ``resume`` of a folder that a live process is training fails at
+    once, instead of interleaving its CSV rows and checkpoints with the first one's. The
+    lock is the kernel's (``flock`` on the folder), so it dies with its process, however
+    that ends; where ``fcntl`` is missing (Windows) nothing is locked.
+    """
+    run_dir = Path(run_dir)
+    if run_dir.exists() and not run_dir.is_dir():
+        raise RunFolderError(f"{run_dir} exists and is not a folder")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    fd = os.open(run_dir, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise RunFolderError(f"{run_dir} is being trained by another process; "
+                                 "wait for it to finish or stop it first") from None
+        yield
+    finally:
+        os.close(fd)  # releases the lock
 
 
 # ---- atomic writes ------------------------------------------------------

@@ -8,7 +8,10 @@ two workers fill two cores.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import queue
+import signal
+import threading
 from dataclasses import replace
 from pathlib import Path
 
@@ -27,8 +30,13 @@ def _worker(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: Path, 
     from .training import train
 
     seed = train_config.seed
+    parent = mp.parent_process()
 
     def report(step: int, status: str) -> None:
+        if parent is not None and not parent.is_alive():
+            # orphaned (the sweep was killed hard): stop rather than train on unseen; nobody reads the queue
+            # any more, and the run resumes from its last checkpoint as after any kill
+            os._exit(1)
         updates.put((seed, step, status))
 
     try:
@@ -82,6 +90,10 @@ def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: list
     bars = {s: tqdm(total=train_config.total_steps, position=i, desc=f"{agent_config.algo} seed {s}", unit="step",
                     disable=not progress, dynamic_ncols=True, leave=True) for i, s in enumerate(seeds)}
     pending, running, failures = list(jobs), {}, []
+    previous_handler = None
+    if threading.current_thread() is threading.main_thread():
+        # `kill` (SIGTERM) ends the sweep like Ctrl-C does: through the `finally` that stops the workers
+        previous_handler = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
     try:
         while pending or running:
             while pending and len(running) < workers:
@@ -108,8 +120,16 @@ def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: list
     finally:
         for proc in running.values():
             proc.terminate()
+        for proc in running.values():
+            proc.join()
         for bar in bars.values():
             bar.close()
+        if previous_handler is not None:
+            signal.signal(signal.SIGTERM, previous_handler)
     if failures:
         raise RuntimeError("; ".join(failures))
     return [run_dir for _, run_dir in jobs]
+
+
+def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")

@@ -152,10 +152,11 @@ def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Pa
     env = make_env(train_config.env_id)  # validates the env before anything is written
     spec = env_spec(env, train_config.env_id)
     env.close()
-    prepare_run_dir(run_dir, overwrite)
-    runs.write_config(run_dir, agent_config, train_config, spec)
-    runs.write_json(run_dir / runs.METADATA, _metadata(train_config))
-    return _run_loop(run_dir, resume_from=None, progress=progress)
+    with runs.one_trainer(run_dir):  # before anything is checked or replaced
+        prepare_run_dir(run_dir, overwrite)
+        runs.write_config(run_dir, agent_config, train_config, spec)
+        runs.write_json(run_dir / runs.METADATA, _metadata(train_config))
+        return _run_loop(run_dir, resume_from=None, progress=progress)
 
 
 def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denormals: bool | None = None,
@@ -167,7 +168,13 @@ def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denorma
     subnormal flushing for the rest of an unfinished run (recorded in its metadata).
     """
     run_dir = Path(run_dir)
-    cfg = runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder
+    runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder, before it is locked
+    with runs.one_trainer(run_dir):
+        return _resume(run_dir, total_steps, flush_denormals, progress)
+
+
+def _resume(run_dir: Path, total_steps: int | None, flush_denormals: bool | None, progress: Progress) -> runs.Run:
+    cfg = runs.read_train_config(run_dir)
     new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
                   flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
     if new.total_steps < cfg.total_steps:

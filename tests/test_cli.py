@@ -164,5 +164,11 @@ def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_p
     assert "Ablation td3-online: mean of the last three deterministic evaluations up to step 400" in out
     assert "| mean ± std |" in out and out.count("| +0.0 |") == 2  # the same files on both sides: seed, mean
     assert (root / "hopper.png").stat().st_size > 0
+    assert main(["summary", str(root), "--at-step", "200"]) == 0
+    out = capsys.readouterr().out
+    assert "### TD3 (1 seed, at step 200)" in out
+    assert "| 0 | 200 |" in out  # the evaluation at step 200 is the last one of the cut run
+    assert main(["summary", str(root), "--at-step", "0"]) == 2
+    assert "--at-step must be a positive number" in capsys.readouterr().err
     assert main(["summary", str(tmp_path / "empty")]) == 2
     assert capsys.readouterr().err.startswith("error: no run folders under")

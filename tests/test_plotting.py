@@ -240,6 +240,13 @@ def test_up_to_and_window_mean_cut_the_run_at_a_step(runs) -> None:
     assert plotting.window_mean(run, cut, evaluations=1) == pytest.approx(run.evaluations["mean_return"][1])
     with pytest.raises(ValueError, match="no evaluation at or before step 0"):
         plotting.window_mean(run, 0)
+    # the steps and wall time trained are those of the cut run, not of metadata.json's whole run
+    steps, wall = plotting.trained_so_far(early)
+    assert steps == cut < plotting.trained_so_far(run)[0]
+    assert wall == pytest.approx(float(run.evaluations["wall_time"][1]))
+    row = plotting.results_table([early])[0]
+    assert (row["final_step"], row["total_steps"]) == (cut, cut)
+    assert plotting.up_to(run, 10**9).metadata == run.metadata  # past the end: the run as it is
 
 
 def test_config_difference_names_only_the_changed_fields(runs) -> None:

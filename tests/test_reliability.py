@@ -3,8 +3,11 @@ foreign and malicious checkpoints are refused clearly; numerical faults stop tra
 
 import csv
 import math
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -143,3 +146,62 @@ def test_resume_of_a_finished_run_changes_nothing(tmp_path):
     before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
     resume(run_dir, progress=False)
     assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before
+
+
+def test_a_folder_being_trained_is_refused_to_a_second_trainer(tmp_path):
+    from hw4lib.runs import one_trainer
+
+    run_dir = tmp_path / "run"
+    small(run_dir)
+    before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    with one_trainer(run_dir):  # another trainer holds the folder (a second open file: flock conflicts)
+        with pytest.raises(RunFolderError, match="being trained by another process"):
+            resume(run_dir, total_steps=TrainConfig().total_steps, progress=False)
+        with pytest.raises(RunFolderError, match="being trained by another process"):
+            train(DDPGConfig(hidden_sizes=(8,), batch_size=8), TrainConfig(env_id="Pendulum-v1", total_steps=50),
+                  run_dir, overwrite=True, progress=False)
+    assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing replaced or extended
+    resume(run_dir, progress=False)  # released: a finished run resumes to itself
+
+
+def _locked(run_dir) -> bool:
+    from hw4lib.runs import one_trainer
+
+    try:
+        with one_trainer(run_dir):
+            return False
+    except RunFolderError:
+        return True
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
+def test_killing_a_sweep_stops_its_workers(tmp_path, sig):
+    # SIGTERM: the parent stops its workers on the way out; SIGKILL: the orphaned workers notice and stop
+    root = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "hw4lib", "train", "--env", "Pendulum-v1", "--total-steps", "10000000",
+           "--learning-starts", "100", "--hidden-sizes", "8", "--batch-size", "8", "--seeds", "0", "1",
+           "--workers", "2", "--no-progress", "--run-dir", str(root)]
+    log = tmp_path / "sweep.log"
+    with open(log, "w") as out:  # a file, not a pipe: a pipe would stay open as long as a stray worker lives
+        proc = subprocess.Popen(cmd, cwd=Path(__file__).resolve().parents[1], stdout=out, stderr=subprocess.STDOUT,
+                                start_new_session=True)  # its own process group, for the clean-up below
+    try:
+        deadline = time.monotonic() + 120
+        while not all((root / f"seed{s}" / "episodes.csv").exists() for s in (0, 1)):  # both workers training
+            assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+            time.sleep(0.2)
+        assert _locked(root / "seed0") and _locked(root / "seed1")
+        proc.send_signal(sig)
+        proc.wait(timeout=60)
+        deadline = time.monotonic() + 60
+        while _locked(root / "seed0") or _locked(root / "seed1"):
+            assert time.monotonic() < deadline, "a worker outlived its sweep"
+            time.sleep(0.2)
+        if sig == signal.SIGTERM:
+            assert proc.returncode == 130
+    finally:  # whatever happened, nothing of the sweep outlives the test
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        proc.wait()
