@@ -45,6 +45,7 @@ __all__ = [
     "bootstrap_band",
     "compare_algorithms",
     "display_table",
+    "evaluation_spread",
     "evaluation_summary",
     "final_returns",
     "hyperparameter_table",
@@ -528,6 +529,34 @@ def value_bias_table(runs: Sequence[Run], episodes: int = 3, margin: int = 500) 
     caption = (f"Mean over the states of {episodes} deterministic episodes per seed (after a time-limit truncation "
                f"the last {margin} states are left out). Critic estimate: Q(s, μ(s)), one value per critic; "
                "actual return: the discounted return that followed each state.")
+    return _tabular(header, cells, caption=caption)
+
+
+def evaluation_spread(runs: Sequence[Run], last_steps: int = 100_000, threshold: float = 2500.0) -> Table:
+    """Per seed: the deterministic evaluations of the last ``last_steps`` env steps of the run, as
+    count, mean, sample std, min, max and how many reached ``threshold``. A seed's final evaluation
+    is one draw from this spread (Hopper policies fall and recover from one evaluation to the next),
+    which is why a single final number moves so much from seed to seed."""
+    _require(runs)
+    header = ["seed", "steps", "evaluations", "mean", "std", "min", "max", f"≥ {threshold:g}"]
+    cells, pooled = [], []
+
+    def row(name: str, steps: str, values: np.ndarray) -> list[str]:
+        if values.size == 0:
+            return [name, steps, "0", "–", "–", "–", "–", "–"]
+        mean, std = _mean_std(values)
+        return [name, steps, str(values.size), f"{mean:.1f}", f"{std:.1f}", f"{values.min():.1f}",
+                f"{values.max():.1f}", f"{int((values >= threshold).sum())}/{values.size}"]
+
+    for run in runs:
+        ev, end = run.evaluations, trained_so_far(run)[0]
+        values = np.asarray(ev["mean_return"], dtype=float)[np.asarray(ev["step"]) > end - last_steps]
+        pooled.append(values)
+        cells.append(row(str(run.train_config.seed), f"{max(end - last_steps, 0):,}–{end:,}", values))
+    if len(runs) > 1:
+        cells.append(row("all seeds", "", np.concatenate(pooled)))
+    caption = (f"Deterministic evaluations ({runs[0].train_config.eval_episodes} episodes each) in the last "
+               f"{last_steps:,} env steps of each run; std over those evaluations.")
     return _tabular(header, cells, caption=caption)
 
 

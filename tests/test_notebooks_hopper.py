@@ -47,7 +47,7 @@ def text(nb: nbformat.NotebookNode) -> str:
     return "".join(o.get("text", "") for o in outputs(nb) if o["output_type"] == "stream")
 
 
-def check_executed(nb: nbformat.NotebookNode, ablations: int = 0) -> None:
+def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0) -> None:
     outs = outputs(nb)
     assert not [o for o in outs if o["output_type"] == "error"]
     pngs = [o for o in outs if "image/png" in o.get("data", {})]
@@ -55,9 +55,11 @@ def check_executed(nb: nbformat.NotebookNode, ablations: int = 0) -> None:
     videos = [o for o in outs if "<video" in o.get("data", {}).get("text/html", "")]
     assert len(videos) == 1 and "image/png" in videos[0]["data"], "the video output must carry a PNG filmstrip too"
     latex = [o["data"]["text/latex"] for o in outs if "text/latex" in o.get("data", {})]
-    # hyperparameters, results, critic bias, then one table per ablation arm
-    assert len(latex) == 3 + ablations and all(r"\begin{tabular}" in t for t in latex)
+    # hyperparameters, results, critic bias, (TD3) the spread of late evaluations, one table per ablation arm
+    spread = algo == "td3"
+    assert len(latex) == 3 + spread + ablations and all(r"\begin{tabular}" in t for t in latex)
     assert "critic estimate" in latex[2] and "seeds whose final evaluation is below half of their best" in text(nb)
+    assert not spread or "in the last 100,000 env steps of each run" in latex[3]
     assert "offscreen rendering backend:" in text(nb)
 
 
@@ -72,7 +74,7 @@ def smoke(executed_notebooks) -> dict[str, tuple[nbformat.NotebookNode, float]]:
 @pytest.mark.parametrize("algo", list(NAMES))
 def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(smoke, algo) -> None:
     nb, _ = smoke[algo]
-    check_executed(nb)
+    check_executed(nb, algo)
     out = text(nb)
     assert f"training {algo.upper()}: 1 seed(s) x {SMOKE_STEPS:,} steps" in out
     assert f"{SMOKE_STEPS}/{SMOKE_STEPS} steps" in out
@@ -94,7 +96,7 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
     (arm / "seed0" / "config.json").write_text(json.dumps(config))
 
     nb, _ = execute(NAMES["td3"], {"HW4_TRAIN_STEPS": None, "HW4_RESULTS": str(results)})
-    check_executed(nb, ablations=1)
+    check_executed(nb, "td3", ablations=1)
     out = text(nb)
     (table,) = [o["data"]["text/plain"] for o in outputs(nb) if "Ablation td3-online" in o.get("data", {}).get(
         "text/plain", "")]

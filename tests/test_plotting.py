@@ -300,3 +300,16 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
     assert "up to step 200, per seed" in table and r"behavior\_actor=online" in table.latex
     assert plotting.plot_ablation(ablation).get_title() == "TD3 ablation td3-online: first 200 steps"
     assert plotting.ablations(runs, tmp_path / "missing") == []
+
+
+def test_evaluation_spread_counts_the_evaluations_of_the_last_steps(runs) -> None:
+    # evaluations at 100, 200, 300, 400; the last 250 steps hold those at 200, 300 and 400
+    a = with_evaluations(runs[0], mean_return=np.array([5.0, 1.0, 2.0, 6.0]))
+    b = with_evaluations(runs[1], mean_return=np.array([9.0, 9.0, 9.0, 3.0]))
+    assert a.evaluations["step"].tolist() == [100, 200, 300, 400]
+    table = plotting.evaluation_spread([a, b], last_steps=250, threshold=5.0)
+    lines = str(table).splitlines()
+    assert lines[2] == "| 3 | 150–400 | 3 | 3.0 | 2.6 | 1.0 | 6.0 | 1/3 |"  # std of 1, 2, 6 is sqrt(7)
+    assert lines[3] == "| 10 | 150–400 | 3 | 7.0 | 3.5 | 3.0 | 9.0 | 2/3 |"
+    assert lines[4] == "| all seeds |  | 6 | 5.0 | 3.5 | 1.0 | 9.0 | 3/6 |"  # sqrt(62 / 5)
+    assert r"\hline" in table.latex and r"$\geq$ 5" in table.latex
