@@ -170,10 +170,10 @@ def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denorma
     run_dir = Path(run_dir)
     runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder, before it is locked
     with runs.one_trainer(run_dir):
-        return _resume(run_dir, total_steps, flush_denormals, progress)
+        return _continue(run_dir, total_steps, flush_denormals, progress)
 
 
-def _resume(run_dir: Path, total_steps: int | None, flush_denormals: bool | None, progress: Progress) -> runs.Run:
+def _continue(run_dir: Path, total_steps: int | None, flush_denormals: bool | None, progress: Progress) -> runs.Run:
     cfg = runs.read_train_config(run_dir)
     new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
                   flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
