@@ -243,7 +243,8 @@ def test_up_to_and_window_mean_cut_the_run_at_a_step(runs) -> None:
     # the steps and wall time trained are those of the cut run, not of metadata.json's whole run
     steps, wall = plotting.trained_so_far(early)
     assert steps == cut < plotting.trained_so_far(run)[0]
-    assert wall == pytest.approx(float(run.evaluations["wall_time"][1]))
+    kept = (early.episodes["wall_time"][-1], early.evaluations["wall_time"][-1])  # rows up to the cut
+    assert wall == pytest.approx(max(map(float, kept))) and wall < plotting.trained_so_far(run)[1]
     row = plotting.results_table([early])[0]
     assert (row["final_step"], row["total_steps"]) == (cut, cut)
     assert plotting.up_to(run, 10**9).metadata == run.metadata  # past the end: the run as it is
