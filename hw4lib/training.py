@@ -131,10 +131,11 @@ def _metadata(train_config: TrainConfig) -> dict:
 
 
 def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
-    """Refuse to mix runs: an existing run folder is replaced only with ``overwrite``."""
+    """Refuse to mix runs: an existing run folder is replaced only with ``overwrite``.
+
+    ``train`` calls it inside ``runs.one_trainer``, which has already refused a path that is
+    not a folder and made a missing one."""
     run_dir = Path(run_dir)
-    if run_dir.exists() and not run_dir.is_dir():
-        raise runs.RunFolderError(f"{run_dir} exists and is not a folder")
     if run_dir.is_dir() and any(run_dir.iterdir()):
         if not (run_dir / runs.CONFIG).exists():
             raise runs.RunFolderError(f"{run_dir} is not empty and holds no hw4lib run; choose another --run-dir")
@@ -142,7 +143,6 @@ def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
             raise runs.RunFolderError(f"{run_dir} already holds a run; use 'resume {run_dir}' or pass --overwrite")
         for name in runs.RUN_FILES:  # only our own files; anything else the user put there stays
             (run_dir / name).unlink(missing_ok=True)
-    run_dir.mkdir(parents=True, exist_ok=True)
 
 
 def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
