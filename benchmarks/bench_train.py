@@ -81,13 +81,21 @@ def update_flops(algo: str, obs_dim: int = 11, act_dim: int = 3, hidden=HIDDEN, 
       actor step  = A + C (critic 1 on μ(s)) + C (input gradients back through critic 1)
                     + (2A - A_1) (actor backward), once every d critic steps.
     """
-    k, d = (2, 2) if algo == "td3" else (1, 1)
+    d = 2 if algo == "td3" else 1
+    phases = phase_flops(algo, obs_dim, act_dim, hidden, batch)
+    return phases["critic_step"] + phases["actor_step"] // d
+
+
+def phase_flops(algo: str, obs_dim: int = 11, act_dim: int = 3, hidden=HIDDEN, batch: int = BATCH) -> dict[str, int]:
+    """Matmul FLOPs of the parts of ``update`` (see ``update_flops``): ``td_target`` (A + K·C, inside
+    the critic step), ``critic_step`` and ``actor_step``."""
+    k = 2 if algo == "td3" else 1
     la = layer_flops([obs_dim, *hidden, act_dim], batch)
     lc = layer_flops([obs_dim + act_dim, *hidden, 1], batch)
     a, c = sum(la), sum(lc)
-    critic_step = a + k * c + k * c + k * (2 * c - lc[0])
-    actor_step = a + c + c + (2 * a - la[0])
-    return critic_step + actor_step // d
+    return {"td_target": a + k * c,
+            "critic_step": a + k * c + k * c + k * (2 * c - lc[0]),
+            "actor_step": a + c + c + (2 * a - la[0])}
 
 
 # ---- matmul peak ------------------------------------------------------------

@@ -21,7 +21,7 @@ import time
 
 import torch
 
-from bench_train import BATCH, HIDDEN, HOPPER, RESULTS, agent_config, filled_buffer, layer_flops, matmul_peak
+from bench_train import BATCH, HIDDEN, HOPPER, RESULTS, agent_config, filled_buffer, matmul_peak, phase_flops
 from hw4lib import make_agent
 from hw4lib.networks import soft_update
 
@@ -75,13 +75,11 @@ def phases(hidden=HIDDEN, batch: int = BATCH) -> tuple[dict, dict]:
         "actor Adam step": agent.actor_opt.step,
         "soft target updates": soft_updates,
     }
-    la = layer_flops([HOPPER.obs_dim, *hidden, HOPPER.act_dim], batch)
-    lc = layer_flops([HOPPER.obs_dim + HOPPER.act_dim, *hidden, 1], batch)
-    a, c, k = sum(la), sum(lc), agent.num_critics
+    parts = phase_flops("td3", HOPPER.obs_dim, HOPPER.act_dim, hidden, batch)
     flops = {
-        "TD target (Eq. 5), no grad": a + k * c,
-        "critic loss, forward + backward (TD target included)": a + 2 * k * c + k * (2 * c - lc[0]),
-        "actor loss (Eq. 6), forward + backward": a + 2 * c + (2 * a - la[0]),
+        "TD target (Eq. 5), no grad": parts["td_target"],
+        "critic loss, forward + backward (TD target included)": parts["critic_step"],
+        "actor loss (Eq. 6), forward + backward": parts["actor_step"],
     }
     return calls, flops
 
