@@ -103,6 +103,10 @@ def test_foreign_folder_is_never_used(tmp_path, capsys):
         assert main(argv) == 2
         assert "holds no hw4lib run" in capsys.readouterr().err
     assert files_under(tmp_path) == [Path("notes.txt")]
+    # a file where the run folder should be: refused, the file untouched
+    assert main(["train", *SMALL, "--run-dir", str(tmp_path / "notes.txt"), "--overwrite"]) == 2
+    assert "notes.txt exists and is not a folder" in capsys.readouterr().err
+    assert (tmp_path / "notes.txt").read_text() == "mine"
 
 
 @pytest.mark.parametrize("command", [["evaluate"], ["resume"], ["render", "--out", "x.mp4"]])
