@@ -118,8 +118,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figure", type=Path, default=None, help="PNG to write (default: <root>/hopper.png)")
     p.add_argument("--threshold", type=float, default=1500.0, help="return to reach (default: 1500)")
     p.add_argument("--at-step", type=int, default=None, metavar="STEP",
-                   help="per-seed tables of the runs as they stood at this env step (default: their end); "
-                        "the ablations and the figure are unchanged")
+                   help="per-seed tables of the runs as they stood at this env step, and the ablation arms "
+                        "whose seeds reached it compared there (default: the runs' end, and each arm at the "
+                        "steps all its seeds reached); the figure is unchanged")
 
     p = sub.add_parser("report", help="build the submission: the PDF and the single .py",
                        description="Execute every notebook headless, join them in handout order behind a title "
@@ -153,7 +154,7 @@ def _summary(args: argparse.Namespace) -> None:
         shown = runs if args.at_step is None else [plotting.up_to(run, args.at_step) for run in runs]
         print(plotting.table_markdown(plotting.results_table(shown, threshold=args.threshold)))
         print()
-        for ablation in plotting.ablations(runs, args.root / "ablations"):
+        for ablation in plotting.ablations(runs, args.root / "ablations", at_step=args.at_step):
             print(f"{ablation.table()}\n")
     figure = args.figure or args.root / "hopper.png"
     plotting.compare_algorithms(groups).savefig(figure, dpi=110)

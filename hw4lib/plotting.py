@@ -706,24 +706,27 @@ class Ablation:
         return _tabular(header, cells, caption=caption)
 
 
-def ablations(reference: Sequence[Run], root: str | Path) -> list[Ablation]:
+def ablations(reference: Sequence[Run], root: str | Path, at_step: int | None = None) -> list[Ablation]:
     """Every arm under ``root`` (one folder of seed runs each) of the reference runs' algorithm.
 
-    Arms still training are compared at the steps all their seeds have reached; seeds
-    without a reference run, or without an evaluation yet, are left out, so the
+    Without ``at_step``, each arm is compared at the steps all its seeds have reached
+    (an arm still training included). With ``at_step``, at that step, on the seeds of
+    the arm and of the reference that have reached it; arms without one are left out.
+    Seeds without a reference run, or without an evaluation yet, are left out, so the
     comparison stays paired.
     """
     _require(reference)
-    by_seed = {run.train_config.seed: run for run in reference}
+    by_seed = {run.train_config.seed: run for run in reference
+               if at_step is None or trained_so_far(run)[0] >= at_step}
     root = Path(root)
     found = []
     for arm_dir in sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []:
         arm = [run for run in load_runs(arm_dir)
                if run.algo == reference[0].algo and run.train_config.seed in by_seed
-               and len(run.evaluations["step"])]
+               and len(run.evaluations["step"]) and (at_step is None or trained_so_far(run)[0] >= at_step)]
         if not arm:
             continue
-        budget = min(trained_so_far(run)[0] for run in arm)
+        budget = at_step if at_step is not None else min(trained_so_far(run)[0] for run in arm)
         found.append(Ablation(arm_dir.name, config_difference(reference[0], arm[0]), budget,
                               [up_to(by_seed[run.train_config.seed], budget) for run in arm],
                               [up_to(run, budget) for run in arm]))

@@ -302,6 +302,15 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
     assert plotting.plot_ablation(ablation).get_title() == "TD3 ablation td3-online: first 200 steps"
     assert plotting.ablations(runs, tmp_path / "missing") == []
 
+    # at a chosen step: both sides cut there, and only the seeds of both that have reached it
+    (at_100,) = plotting.ablations(runs, tmp_path / "ablations", at_step=100)
+    assert at_100.budget_steps == 100 and at_100.seeds == [3]
+    assert at_100.reference[0].evaluations["step"].max() == at_100.arm[0].evaluations["step"].max() == 100
+    assert plotting.ablations(runs, tmp_path / "ablations", at_step=300) == []  # the arm stopped at 200
+    short_reference = [plotting.up_to(run, 150) for run in runs]
+    assert plotting.ablations(short_reference, tmp_path / "ablations", at_step=200) == []
+    assert plotting.ablations(short_reference, tmp_path / "ablations", at_step=100)[0].seeds == [3]
+
 
 def test_evaluation_spread_counts_the_evaluations_of_the_last_steps(runs) -> None:
     # evaluations at 100, 200, 300, 400; the last 250 steps hold those at 200, 300 and 400
