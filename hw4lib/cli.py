@@ -282,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         return 130
     except RuntimeError as exc:  # environment problems (no GL backend, numerical fault): one line too
-        if type(exc).__name__ not in ("RenderBackendError", "NumericalError") and not str(exc).startswith(
+        if type(exc).__name__ not in ("RenderBackendError", "NumericalError", "SweepError") and not str(exc).startswith(
                 ("cannot build the PDF", "xelatex failed")):
             raise
         print(f"error: {exc}", file=sys.stderr)

@@ -20,6 +20,10 @@ from tqdm.auto import tqdm
 from .config import DDPGConfig, TrainConfig, differences
 
 
+class SweepError(RuntimeError):
+    """Some seeds of a sweep failed (each one named with its reason); the others ran to the end."""
+
+
 def seed_dir(run_root: Path, seed: int) -> Path:
     return Path(run_root) / f"seed{seed}"
 
@@ -127,7 +131,7 @@ def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: list
         if previous_handler is not None:
             signal.signal(signal.SIGTERM, previous_handler)
     if failures:
-        raise RuntimeError("; ".join(failures))
+        raise SweepError("; ".join(failures))
     return [run_dir for _, run_dir in jobs]
 
 

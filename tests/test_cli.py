@@ -137,6 +137,18 @@ def test_sweep_trains_each_seed_into_its_own_folder(tmp_path):
     assert (root / "seed0" / "episodes.csv").read_bytes() == before
 
 
+def test_sweep_names_the_seed_it_could_not_train_in_one_line_and_trains_the_others(tmp_path, capsys):
+    from hw4lib.runs import one_trainer
+
+    root = tmp_path / "sweep"
+    with one_trainer(root / "seed1"):  # another process (here: this one) is training seed 1
+        assert main(["train", *SMALL, "--seeds", "0", "1", "--workers", "2", "--run-dir", str(root)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("error: seed 1: failed: RunFolderError:") and "being trained by another process" in err
+    assert err.count("\n") == 1  # one line, no traceback
+    assert (root / "seed0" / "final.pt").exists() and list((root / "seed1").iterdir()) == []
+
+
 def test_boolean_flag_switches_flushing_off_and_resume_extends(tmp_path):
     import json
 
