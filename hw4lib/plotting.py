@@ -716,14 +716,17 @@ def ablations(reference: Sequence[Run], root: str | Path, at_step: int | None = 
     comparison stays paired.
     """
     _require(reference)
-    by_seed = {run.train_config.seed: run for run in reference
-               if at_step is None or trained_so_far(run)[0] >= at_step}
+
+    def reached(run: Run) -> bool:
+        return at_step is None or trained_so_far(run)[0] >= at_step
+
+    by_seed = {run.train_config.seed: run for run in reference if reached(run)}
     root = Path(root)
     found = []
     for arm_dir in sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []:
         arm = [run for run in load_runs(arm_dir)
                if run.algo == reference[0].algo and run.train_config.seed in by_seed
-               and len(run.evaluations["step"]) and (at_step is None or trained_so_far(run)[0] >= at_step)]
+               and len(run.evaluations["step"]) and reached(run)]
         if not arm:
             continue
         budget = at_step if at_step is not None else min(trained_so_far(run)[0] for run in arm)
