@@ -283,6 +283,9 @@ def main() -> None:
 
     flops = {algo: update_flops(algo) for algo in ("ddpg", "td3")}
     flops["td3-400-300"] = update_flops("td3", hidden=(400, 300))
+    # fraction of the fp32 matmul peak each measured update reaches: once, for the table and the JSON
+    roofline = {f"{a}/{t}": updates[f"{a}/{t}"] * flops[a] / 1e9 / peak[t] for a in ("ddpg", "td3") for t in (1, 2)}
+    roofline["td3-400-300/1"] = updates["td3-400-300/1"] * flops["td3-400-300"] / 1e9 / peak[1]
     lines = [f"CPU: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; torch {torch.__version__}; "
              f"load average before {load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}",
              f"fp32 torch.mm 2048² peak: {peak[1]:.0f} GFLOP/s (1 thread), {peak[2]:.0f} (2 threads); "
@@ -297,11 +300,10 @@ def main() -> None:
                  f"{updates['td3-400-300/1']:.0f} / {updates['td3-400-300/1/bf16']:.0f} |")
     lines.append(f"| GFLOP per update (matmuls) | - | {flops['ddpg'] / 1e9:.3f} | {flops['td3'] / 1e9:.3f} |")
     for t in (1, 2):
-        frac = {a: updates[f"{a}/{t}"] * flops[a] / 1e9 / peak[t] for a in ("ddpg", "td3")}
-        lines.append(f"| fraction of fp32 matmul roofline | {t} | {frac['ddpg']:.0%} | {frac['td3']:.0%} |")
-    shipped = updates["td3-400-300/1"] * flops["td3-400-300"] / 1e9 / peak[1]
+        lines.append(f"| fraction of fp32 matmul roofline | {t} | {roofline[f'ddpg/{t}']:.0%} | "
+                     f"{roofline[f'td3/{t}']:.0%} |")
     lines.append(f"| the same at the shipped 400-300 ({flops['td3-400-300'] / 1e9:.3f} GFLOP per update) | 1 | - | "
-                 f"{shipped:.0%} |")
+                 f"{roofline['td3-400-300/1']:.0%} |")
     for t in train_threads:
         for who in ("ours", "ours-bf16", "sb3"):
             lines.append(f"| {who}, Hopper-v5 env steps/s (training) | {t} | "
@@ -325,8 +327,7 @@ def main() -> None:
         "matmul_peak_gflops": {"fp32": peak, "bf16": peak_bf16},
         "update_flops": flops,
         "updates_per_second": updates,
-        "roofline_fraction": {f"{a}/{t}": updates[f"{a}/{t}"] * flops[a] / 1e9 / peak[t]
-                              for a in ("ddpg", "td3") for t in (1, 2)} | {"td3-400-300/1": shipped},
+        "roofline_fraction": roofline,
         "train_env_steps_per_second": training,
         "ratio_over_sb3": {k: v / training["sb3/" + k.split("/", 1)[1]]
                            for k, v in training.items() if not k.startswith("sb3/")},
