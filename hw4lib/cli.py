@@ -13,6 +13,7 @@ import typing
 from pathlib import Path
 
 from .config import AGENT_CONFIGS, DDPGConfig, TD3Config, TrainConfig, field_help
+from .errors import UserFacingError
 
 EXIT_USAGE = 2
 FLAG_ALIASES = {"env_id": ("--env",)}
@@ -272,19 +273,14 @@ COMMANDS = {"train": _train, "resume": _resume, "evaluate": _evaluate, "render":
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from .runs import RunFolderError
-
     try:
         COMMANDS[args.command](args)
-    except (ValueError, RunFolderError) as exc:  # bad input: one line, nothing written
+    except ValueError as exc:  # bad input (a bad run folder too: RunFolderError is one): one line, nothing written
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
-    except RuntimeError as exc:  # environment problems (no GL backend, numerical fault): one line too
-        if type(exc).__name__ not in ("RenderBackendError", "NumericalError", "SweepError") and not str(exc).startswith(
-                ("cannot build the PDF", "xelatex failed")):
-            raise
+    except UserFacingError as exc:  # the machine or the run (no GL backend, a numerical fault): one line too
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0

@@ -39,6 +39,8 @@ from typing import Any
 
 import numpy as np
 
+from .errors import UserFacingError
+
 __all__ = [
     "BACKENDS",
     "DEBIAN_PACKAGES",
@@ -71,7 +73,7 @@ dependency of libegl-mesa0, so it has to be named."""
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
-class RenderBackendError(RuntimeError):
+class RenderBackendError(UserFacingError):
     """No offscreen OpenGL backend can be used; the message says what to do."""
 
 

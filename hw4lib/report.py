@@ -21,6 +21,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .errors import UserFacingError
+
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ("01_monotonic_improvement.ipynb", "02_ddpg_hopper.ipynb", "03_td3_hopper.ipynb")
 SUBPROBLEMS = ("1a", "1b", "1c", "2.2", "2.3")
@@ -147,6 +149,16 @@ def missing_tex_tools() -> list[str]:
     return [f"{tool} (Debian package {pkg})" for tool, pkg in TEX_PACKAGES.items() if shutil.which(tool) is None]
 
 
+class ReportBuildError(UserFacingError):
+    """The PDF cannot be built here (TeX missing, xelatex failed); the message says why."""
+
+
+def require_tex_tools() -> None:
+    missing = missing_tex_tools()
+    if missing:
+        raise ReportBuildError(f"cannot build the PDF: missing {', '.join(missing)}; install with: sudo make system-deps")
+
+
 def notebook_to_latex(nb, show_code: bool) -> tuple[str, dict]:
     from nbconvert import LatexExporter
     from nbconvert.preprocessors import TagRemovePreprocessor
@@ -161,10 +173,7 @@ def notebook_to_latex(nb, show_code: bool) -> tuple[str, dict]:
 
 def typeset(tex: str, resources: dict, out_pdf: Path) -> dict:
     """xelatex twice (for the table of contents); returns the log's warnings that matter."""
-    missing = missing_tex_tools()
-    if missing:
-        raise RuntimeError(f"cannot build the PDF: missing {', '.join(missing)}; "
-                           "install with: sudo make system-deps")
+    require_tex_tools()
     work = out_pdf.parent / "latex"
     shutil.rmtree(work, ignore_errors=True)
     work.mkdir(parents=True)
@@ -176,7 +185,7 @@ def typeset(tex: str, resources: dict, out_pdf: Path) -> dict:
                               cwd=work, capture_output=True, text=True, errors="replace", timeout=600)
         if proc.returncode != 0:
             tail = "\n".join(proc.stdout.splitlines()[-25:])
-            raise RuntimeError(f"xelatex failed (full log: {work / 'hw4_report.log'}):\n{tail}")
+            raise ReportBuildError(f"xelatex failed (full log: {work / 'hw4_report.log'}):\n{tail}")
     log = (work / "hw4_report.log").read_text(errors="replace")
     shutil.copyfile(work / "hw4_report.pdf", out_pdf)
     return {"missing_characters": sorted(set(re.findall(r"Missing character: There is no (.+?) in font", log))),
@@ -203,9 +212,7 @@ def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path
     started = time.perf_counter()
     out_dir = Path(out_dir)
     settings = read_settings(settings_path)  # a bad report.toml stops before any work
-    if missing_tex_tools():
-        raise RuntimeError(f"cannot build the PDF: missing {', '.join(missing_tex_tools())}; "
-                           "install with: sudo make system-deps")
+    require_tex_tools()
     executed = {}
     for name in NOTEBOOKS:
         source, target = Path(notebooks_dir) / name, out_dir / "executed" / name

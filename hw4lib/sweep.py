@@ -18,9 +18,10 @@ from pathlib import Path
 from tqdm.auto import tqdm
 
 from .config import DDPGConfig, TrainConfig, differences
+from .errors import UserFacingError
 
 
-class SweepError(RuntimeError):
+class SweepError(UserFacingError):
     """Some seeds of a sweep failed (each one named with its reason); the others ran to the end."""
 
 

@@ -29,13 +29,14 @@ from .agents import DDPG, make_agent
 from .buffer import ReplayBuffer
 from .config import DDPGConfig, TrainConfig
 from .envs import env_spec, make_env
+from .errors import UserFacingError
 
 
 # True: a tqdm bar; False: silent; a callable: called as report(step, status_text) every 100 steps
 Progress = Union[bool, Callable[[int, str], None]]
 
 
-class NumericalError(RuntimeError):
+class NumericalError(UserFacingError):
     """A non-finite loss, Q value or parameter; training stops, the last good checkpoint stays."""
 
 

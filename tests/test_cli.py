@@ -149,6 +149,29 @@ def test_sweep_names_the_seed_it_could_not_train_in_one_line_and_trains_the_othe
     assert (root / "seed0" / "final.pt").exists() and list((root / "seed1").iterdir()) == []
 
 
+@pytest.mark.parametrize("error", ["RenderBackendError", "NumericalError", "SweepError", "ReportBuildError"])
+def test_every_user_facing_error_is_one_line_and_exit_1_any_other_failure_keeps_its_traceback(error, monkeypatch,
+                                                                                              capsys):
+    from hw4lib import cli, render, report, sweep, training
+
+    cls = {c.__name__: c for c in (render.RenderBackendError, training.NumericalError, sweep.SweepError,
+                                   report.ReportBuildError)}[error]
+
+    def fails(args):
+        raise cls("what went wrong; what to do")
+
+    monkeypatch.setitem(cli.COMMANDS, "summary", fails)
+    assert main(["summary", "results"]) == 1
+    assert capsys.readouterr().err == "error: what went wrong; what to do\n"
+
+    def bug(args):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setitem(cli.COMMANDS, "summary", bug)
+    with pytest.raises(RuntimeError, match="a bug"):
+        main(["summary", "results"])
+
+
 def test_boolean_flag_switches_flushing_off_and_resume_extends(tmp_path):
     import json
 
