@@ -6,6 +6,7 @@ from pathlib import Path
 
 import pytest
 
+from hw4lib import cli, render, report, sweep, training
 from hw4lib.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -149,14 +150,10 @@ def test_sweep_names_the_seed_it_could_not_train_in_one_line_and_trains_the_othe
     assert (root / "seed0" / "final.pt").exists() and list((root / "seed1").iterdir()) == []
 
 
-@pytest.mark.parametrize("error", ["RenderBackendError", "NumericalError", "SweepError", "ReportBuildError"])
-def test_every_user_facing_error_is_one_line_and_exit_1_any_other_failure_keeps_its_traceback(error, monkeypatch,
+@pytest.mark.parametrize("cls", [render.RenderBackendError, training.NumericalError, sweep.SweepError,
+                                 report.ReportBuildError], ids=lambda cls: cls.__name__)
+def test_every_user_facing_error_is_one_line_and_exit_1_any_other_failure_keeps_its_traceback(cls, monkeypatch,
                                                                                               capsys):
-    from hw4lib import cli, render, report, sweep, training
-
-    cls = {c.__name__: c for c in (render.RenderBackendError, training.NumericalError, sweep.SweepError,
-                                   report.ReportBuildError)}[error]
-
     def fails(args):
         raise cls("what went wrong; what to do")
 
