@@ -689,17 +689,18 @@ class Ablation:
         reference, arm = self.scores()
         paired = arm - reference
 
-        def spread(values: np.ndarray, sign: str = "") -> tuple[str, float, float]:
+        def spread(values: np.ndarray, sign: str = "") -> str:
             mean, std = _mean_std(values)
-            return f"{mean:{sign}.1f}" + (f" ± {std:.1f}" if len(values) > 1 else ""), mean, std
+            return f"{mean:{sign}.1f}" + (f" ± {std:.1f}" if len(values) > 1 else "")
 
         header = ["seed", "reference (defaults)", self.label, "arm - reference"]
         cells = [[str(seed), f"{r:.1f}", f"{a:.1f}", f"{d:+.1f}"]
                  for seed, r, a, d in zip(self.seeds, reference, arm, paired)]
-        difference, mean, std = spread(paired, "+")
+        difference = spread(paired, "+")
+        mean, std = _mean_std(paired)
         if std > 0:  # paired t statistic, len(paired) - 1 degrees of freedom
             difference += f" (t = {mean / (std / np.sqrt(len(paired))):.2f})"
-        cells.append(["mean ± std", spread(reference)[0], spread(arm)[0], difference])
+        cells.append(["mean ± std", spread(reference), spread(arm), difference])
         caption = (f"Ablation {self.name}: mean of the last three deterministic evaluations up to step "
                    f"{self.budget_steps:,}, per seed; std over seeds; t: paired t statistic of the differences.")
         return _tabular(header, cells, caption=caption)
