@@ -280,7 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
-    except UserFacingError as exc:  # the machine or the run (no GL backend, a numerical fault): one line too
+    except UserFacingError as exc:  # the machine or the run (no GL backend, a numerical fault): the message only
         print(f"error: {exc}", file=sys.stderr)
         return 1
     return 0

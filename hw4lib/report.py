@@ -156,7 +156,8 @@ class ReportBuildError(UserFacingError):
 def require_tex_tools() -> None:
     missing = missing_tex_tools()
     if missing:
-        raise ReportBuildError(f"cannot build the PDF: missing {', '.join(missing)}; install with: sudo make system-deps")
+        raise ReportBuildError(f"cannot build the PDF: missing {', '.join(missing)}; "
+                               "install with: sudo make system-deps")
 
 
 def notebook_to_latex(nb, show_code: bool) -> tuple[str, dict]:
