@@ -27,21 +27,22 @@ class DDPG:
 
     num_critics = 1
 
-    def __init__(self, spec: EnvSpec, config: DDPGConfig, seed: int = 0):
+    def __init__(self, spec: EnvSpec, config: DDPGConfig, seed: int = 0, device: str | torch.device = "cpu"):
         self.spec = spec
         self.config = config
+        self.device = torch.device(device)
         self.scaler = ActionScaler(spec.action_low, spec.action_high)
         with torch.random.fork_rng(devices=[]):  # seed the init without touching the global RNG
-            torch.manual_seed(seed)
-            self.actor = Actor(spec.obs_dim, spec.act_dim, config.hidden_sizes)
-            self.critic = Critic(spec.obs_dim, spec.act_dim, config.hidden_sizes, self.num_critics)
+            torch.manual_seed(seed)  # initialised on the CPU on every device: the same θ and φ everywhere
+            self.actor = Actor(spec.obs_dim, spec.act_dim, config.hidden_sizes).to(self.device)
+            self.critic = Critic(spec.obs_dim, spec.act_dim, config.hidden_sizes, self.num_critics).to(self.device)
         self.actor_target = frozen_copy(self.actor)     # θ_tar = θ at initialisation
         self.critic_target = frozen_copy(self.critic)   # φ_tar = φ
         # fused=True: one kernel per parameter instead of about ten; the same Adam rule
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, fused=True)     # λ
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr, fused=True)  # η
         self.rng = np.random.default_rng(seed)                       # exploration noise N(0, σ²I)
-        self.generator = torch.Generator().manual_seed(seed + 1)     # target smoothing noise (TD3)
+        self.generator = torch.Generator(self.device).manual_seed(seed + 1)  # target smoothing noise (TD3)
         self.updates = 0                                             # critic updates so far: t in "t mod n"
 
     # ---- acting ---------------------------------------------------------
@@ -50,7 +51,7 @@ class DDPG:
         use_target = explore and self.config.behavior_actor == "target"  # handout: μ(s_t; θ_tar)
         actor = self.actor_target if use_target else self.actor
         with torch.no_grad():
-            action = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+            action = actor(torch.as_tensor(obs, dtype=torch.float32, device=self.device)).cpu().numpy()
         if explore:
             action = action + self.rng.normal(0.0, self.config.exploration_noise, size=action.shape)
         return np.clip(action, -1.0, 1.0).astype(np.float32)
@@ -61,10 +62,13 @@ class DDPG:
 
     def q_values(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
         """One estimate per online critic, shape (K,) for one pair or (K, B) for a batch."""
+        single = np.ndim(obs) == 1
         with torch.no_grad():
-            q = self.critic(torch.as_tensor(obs, dtype=torch.float32).reshape(-1, self.spec.obs_dim),
-                            torch.as_tensor(self.scaler.to_unit(action)).reshape(-1, self.spec.act_dim))
-        return q.numpy()[:, 0] if np.ndim(obs) == 1 else q.numpy()
+            states = torch.as_tensor(obs, dtype=torch.float32, device=self.device).reshape(-1, self.spec.obs_dim)
+            unit = torch.as_tensor(self.scaler.to_unit(action), device=self.device).reshape(-1, self.spec.act_dim)
+            q = self.critic(states, unit)
+        q = q.cpu().numpy()
+        return q[:, 0] if single else q
 
     # ---- the three places TD3 differs -----------------------------------
     def target_action(self, next_obs: torch.Tensor) -> torch.Tensor:
@@ -107,7 +111,7 @@ class DDPG:
     def _forward_dtype(self) -> torch.autocast:
         """bfloat16 matrix products for the losses' forward passes when asked (their backward follows
         suit); a no-op for float32. Parameters, gradients and Adam stay float32 either way."""
-        return torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.config.update_dtype == "bfloat16")
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.config.update_dtype == "bfloat16")
 
     def update(self, batch: Batch) -> dict[str, float]:
         """Critic step, then (when due) actor step and soft target updates."""
@@ -155,7 +159,7 @@ class TD3(DDPG):
     def target_action(self, next_obs: torch.Tensor) -> torch.Tensor:
         """a'_j = Π_A(μ(s'_j; θ_tar) + ε_j), ε_j ~ Π_[-c, c](N(0, σ'² I))."""
         mu = self.actor_target(next_obs)
-        noise = torch.randn(mu.shape, generator=self.generator) * self.config.target_noise
+        noise = torch.randn(mu.shape, generator=self.generator, device=mu.device) * self.config.target_noise
         return (mu + noise.clamp(-self.config.noise_clip, self.config.noise_clip)).clamp(-1.0, 1.0)
 
     def target_q(self, next_obs: torch.Tensor, next_action: torch.Tensor) -> torch.Tensor:
@@ -166,6 +170,6 @@ class TD3(DDPG):
         return self.updates % self.config.policy_delay == 0  # t mod n = 0
 
 
-def make_agent(spec: EnvSpec, config: DDPGConfig, seed: int = 0) -> DDPG:
+def make_agent(spec: EnvSpec, config: DDPGConfig, seed: int = 0, device: str | torch.device = "cpu") -> DDPG:
     """TD3 for a ``TD3Config``, DDPG for a plain ``DDPGConfig``."""
-    return (TD3 if isinstance(config, TD3Config) else DDPG)(spec, config, seed)
+    return (TD3 if isinstance(config, TD3Config) else DDPG)(spec, config, seed, device)

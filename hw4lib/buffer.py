@@ -22,10 +22,12 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """Preallocated circular buffer; sampling uses its own generator."""
+    """Preallocated circular buffer in CPU memory; sampling uses its own generator, and a sampled
+    batch goes to ``device`` (one small copy per update, instead of one per env step)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int, seed: int = 0):
+    def __init__(self, obs_dim: int, act_dim: int, capacity: int, seed: int = 0, device: str | torch.device = "cpu"):
         self.capacity = capacity
+        self.device = torch.device(device)
         self.obs = torch.zeros(capacity, obs_dim)
         self.action = torch.zeros(capacity, act_dim)
         self.reward = torch.zeros(capacity)
@@ -53,7 +55,8 @@ class ReplayBuffer:
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = torch.randint(0, self.size, (batch_size,), generator=self.generator)
-        return Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.terminated[idx])
+        batch = Batch(self.obs[idx], self.action[idx], self.reward[idx], self.next_obs[idx], self.terminated[idx])
+        return batch if self.device.type == "cpu" else Batch(*(t.to(self.device) for t in batch))
 
     def state_dict(self) -> dict:
         n = self.size  # only the filled part: a checkpoint early in a run stays small

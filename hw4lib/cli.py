@@ -1,4 +1,4 @@
-"""Command line: python -m hw4lib {train, resume, evaluate, render} ...
+"""Command line: python -m hw4lib {train, sweep, resume, evaluate, render, summary, report} ...
 
 Every config field has a flag named after it with dashes (``batch_size`` ->
 ``--batch-size``); ``--help`` on each command lists them with their defaults.
@@ -8,11 +8,15 @@ Bad input gets one line on stderr and exit status 2, with nothing written.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
+import threading
 import typing
+from dataclasses import replace
 from pathlib import Path
 
-from .config import AGENT_CONFIGS, DDPGConfig, TD3Config, TrainConfig, field_help
+from .config import AGENT_CONFIGS, DEVICES, DDPGConfig, TD3Config, TrainConfig, field_help
 from .errors import UserFacingError
 
 EXIT_USAGE = 2
@@ -74,12 +78,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="replace the run already in --run-dir")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--seeds", type=int, nargs="+", default=None,
-                   help="train several seeds, each into <run-dir>/seed<S> (replaces --seed)")
+                   help="train several seeds, each into <run-dir>/seed<S> (replaces --seed): a one-arm sweep on "
+                        "the local backend")
     p.add_argument("--workers", type=int, default=2, help="parallel processes for --seeds (default: 2)")
     p.add_argument("--resume", action="store_true",
                    help="with --seeds: continue seeds that have a checkpoint, keep finished ones, start the rest")
     _add_config_flags(p, TrainConfig)
     _add_config_flags(p, TD3Config)  # TD3Config holds every DDPGConfig field too
+
+    p = sub.add_parser("sweep", help="train a grid of arms x seeds from a sweep file, on this machine or a cluster",
+                       description="Train every run of a sweep file (see sweeps/ and the README's 'Past one "
+                                   "machine') that is not finished yet: finished runs are left untouched, stopped "
+                                   "ones continue from their last checkpoint, so the same command resumes a "
+                                   "sweep after any stop.")
+    p.add_argument("file", type=Path, help="the sweep file (TOML)")
+    p.add_argument("--backend", choices=["local", "dask"], default="local",
+                   help="local: worker processes on this machine (127.0.0.1); dask: the workers of a running "
+                        "'dask scheduler' (default: local)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="address of the running scheduler, with --backend dask (e.g. tcp://10.0.0.5:8786)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes of the local backend, one run each at a time (default: 2)")
+    p.add_argument("--status", action="store_true",
+                   help="print each run's state from its folder and exit (needs no scheduler)")
+    p.add_argument("--only", nargs="+", default=(), metavar="ARM[:SEED]",
+                   help="train only these cells of the grid (an arm, or one seed of it)")
+    p.add_argument("--device", choices=list(DEVICES), default=None,
+                   help="where the runs train, in place of the file's [train] device (default: cpu)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars; a line as each run finishes")
 
     p = sub.add_parser("resume", help="continue a stopped run to its total steps",
                        description="Continue a stopped run from its last checkpoint; the result is identical "
@@ -157,9 +183,31 @@ def _summary(args: argparse.Namespace) -> None:
         print()
         for ablation in plotting.ablations(runs, args.root / "ablations", at_step=args.at_step):
             print(f"{ablation.table()}\n")
+    # interval estimates (Agarwal et al. 2021): each group at --at-step (else at its end, each arm at its budget)
+    from . import analysis
+
+    arms = plotting.ablations(groups["TD3"], args.root / "ablations", at_step=args.at_step) if "TD3" in groups else []
+    at = f"at step {args.at_step:,}" if args.at_step else "at the runs' end, each arm at its budget"
+    print(f"### Interval estimates over runs ({at})\n")
+    print(f"{analysis.interval_table({**groups, **{arm.name: arm.arm for arm in arms}}, args.at_step)}\n")
+    step = args.at_step or min(plotting.trained_so_far(run)[0] for runs in groups.values() for run in runs)
+    cut = {name: [plotting.up_to(run, step) for run in runs] for name, runs in groups.items()}  # one budget
+    comparisons = [("TD3 over DDPG", cut["TD3"], cut["DDPG"], False)] if len(cut) == 2 else []
+    comparisons += [(f"{arm.name} over TD3", arm.arm, arm.reference, True) for arm in arms]
+    if comparisons:
+        arm_step = f"at step {args.at_step:,}" if args.at_step else "at its budget"
+        parts = [f"TD3 over DDPG at step {step:,}"] if len(cut) == 2 else []
+        parts += [f"each arm over the TD3 runs of its seeds, {arm_step}"] if arms else []
+        print(f"### Probability of improvement ({'; '.join(parts)})\n")
+        print(f"{analysis.improvement_table(comparisons)}\n")
     figure = args.figure or args.root / "hopper.png"
     plotting.compare_algorithms(groups).savefig(figure, dpi=110)
     print(f"figure: {figure}")
+    profile = figure.with_name(f"{figure.stem}_profile{figure.suffix}")
+    finals = {name: analysis.run_scores(runs)[0] for name, runs in cut.items()}
+    plotting.plot_performance_profile(finals, score=f"final evaluation return at step {step:,}").figure.savefig(
+        profile, dpi=110)
+    print(f"performance profile: {profile}")
 
 
 def _report(args: argparse.Namespace) -> None:
@@ -188,21 +236,66 @@ def _train(args: argparse.Namespace) -> None:
     train_config = TrainConfig(**_overrides(args, TrainConfig))
     env_name = train_config.env_id.replace(":", "_").replace("/", "_")
     if args.seeds is not None:
-        from .runs import load_run
-        from .sweep import train_seeds
-
         if args.seed is not None:
             raise ValueError("give either --seed or --seeds, not both")
-        root = args.run_dir or Path("runs") / f"{args.algo}-{env_name}"
-        for run_dir in train_seeds(agent_config, train_config, args.seeds, root, workers=args.workers,
-                                   overwrite=args.overwrite, resume=args.resume, progress=not args.no_progress):
-            _print_summary(load_run(run_dir))
+        _train_seeds(args, agent_config, train_config, args.run_dir or Path("runs") / f"{args.algo}-{env_name}")
         return
     if args.resume:
         raise ValueError("--resume goes with --seeds; for one run use: python -m hw4lib resume RUN_DIR")
     run_dir = args.run_dir or Path("runs") / f"{args.algo}-{env_name}-seed{train_config.seed}"
     run = train(agent_config, train_config, run_dir, overwrite=args.overwrite, progress=not args.no_progress)
     _print_summary(run)
+
+
+def _train_seeds(args: argparse.Namespace, agent_config: DDPGConfig, train_config: TrainConfig, root: Path) -> None:
+    from . import runs, sweep
+    from .training import prepare_run_dir
+
+    grid = sweep.one_arm(agent_config, train_config, args.seeds, root)
+    if args.workers < 1:
+        raise ValueError(f"--workers must be a positive integer, got {args.workers}")
+    if not args.resume:  # a folder holding a run is refused (or, with --overwrite, emptied) before anything starts
+        for job in grid.jobs():
+            if job.run_dir.is_dir() and any(job.run_dir.iterdir()):
+                if not args.overwrite:
+                    prepare_run_dir(job.run_dir, overwrite=False)  # raises the usual one-line error
+                with runs.one_trainer(job.run_dir):
+                    prepare_run_dir(job.run_dir, overwrite=True)
+    with _sigterm_as_interrupt():
+        done = sweep.run_sweep(grid, workers=args.workers, progress=not args.no_progress)
+    for run_dir in done:
+        _print_summary(runs.load_run(run_dir))
+
+
+def _sweep(args: argparse.Namespace) -> None:
+    from . import sweep
+
+    grid = sweep.load_sweep(args.file)
+    if args.device is not None:
+        grid = replace(grid, train_config=replace(grid.train_config, device=args.device))
+    if args.status:
+        print(sweep.status_table(grid))
+        return
+    with _sigterm_as_interrupt():
+        sweep.run_sweep(grid, backend=args.backend, scheduler=args.scheduler, workers=args.workers,
+                        progress=not args.no_progress, only=args.only)
+    print(sweep.status_table(grid))
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """`kill` (SIGTERM) ends a sweep like Ctrl-C does: through the cluster's clean shut-down."""
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _print_summary(run) -> None:
@@ -267,8 +360,8 @@ def _resume(args: argparse.Namespace) -> None:
     _print_summary(resume(args.run_dir, total_steps=args.total_steps, progress=not args.no_progress))
 
 
-COMMANDS = {"train": _train, "resume": _resume, "evaluate": _evaluate, "render": _render, "report": _report,
-            "summary": _summary}
+COMMANDS = {"train": _train, "sweep": _sweep, "resume": _resume, "evaluate": _evaluate, "render": _render,
+            "report": _report, "summary": _summary}
 
 
 def main(argv: list[str] | None = None) -> int:

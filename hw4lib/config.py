@@ -19,6 +19,7 @@ from typing import Any, Literal
 
 BEHAVIOR_ACTORS = ("target", "online")
 UPDATE_DTYPES = ("float32", "bfloat16")
+DEVICES = ("cpu", "cuda", "auto")
 
 
 def _field(default: Any, help: str) -> Any:
@@ -127,6 +128,9 @@ class TrainConfig:
     flush_denormals: bool = _field(
         True, "flush subnormal floats to zero: the Adam moments of dead ReLU units decay into subnormals, "
               "which made late-training updates 1.6x slower")
+    device: Literal["cpu", "cuda", "auto"] = _field(
+        "cpu", "where the networks train: 'cpu', 'cuda', or 'auto' (CUDA when available); a run resumes only on "
+               "the device type it started on")
 
     def __post_init__(self) -> None:
         _check(isinstance(self.env_id, str) and self.env_id.strip() != "",
@@ -139,6 +143,7 @@ class TrainConfig:
         _positive_int("torch_threads", self.torch_threads)
         _check(isinstance(self.flush_denormals, bool),
                f"flush_denormals must be true or false, got {self.flush_denormals!r}")
+        _check(self.device in DEVICES, f"device must be one of {', '.join(DEVICES)}; got {self.device!r}")
 
 
 AGENT_CONFIGS: dict[str, type[DDPGConfig]] = {"ddpg": DDPGConfig, "td3": TD3Config}

@@ -73,7 +73,7 @@ class Critic(nn.Module):
             # baddbmm's backward needs its inputs, not its output
         # the output layer always in float32: bfloat16 keeps 8 significant bits, so a Q value near 300
         # would be rounded to a multiple of 2, coarser than the TD errors it is trained on
-        with torch.autocast("cpu", enabled=False):
+        with torch.autocast(h.device.type, enabled=False):
             return torch.baddbmm(biases[-1], h.float(), weights[-1]).squeeze(-1)
 
 

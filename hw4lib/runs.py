@@ -22,7 +22,7 @@ import os
 import sys
 import tempfile
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -46,12 +46,13 @@ class RunFolderError(ValueError):
 
 
 @contextmanager
-def one_trainer(run_dir: Path) -> Iterator[None]:
+def one_trainer(run_dir: Path, wait: bool = False) -> Iterator[None]:
     """Hold ``run_dir`` (made if missing) for one training process at a time.
 
     A second ``train`` or ``resume`` of a folder that a live process is training fails at
-    once, instead of interleaving its CSV rows and checkpoints with the first one's. The
-    lock is the kernel's (``flock`` on the folder), so it dies with its process, however
+    once, instead of interleaving its CSV rows and checkpoints with the first one's; with
+    ``wait`` it blocks until the folder is free (a sweep's run waiting out an orphaned one).
+    The lock is the kernel's (``flock`` on the folder), so it dies with its process, however
     that ends; where ``fcntl`` is missing (Windows) nothing is locked.
     """
     run_dir = Path(run_dir)
@@ -66,13 +67,22 @@ def one_trainer(run_dir: Path) -> Iterator[None]:
     fd = os.open(run_dir, os.O_RDONLY)
     try:
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             raise RunFolderError(f"{run_dir} is being trained by another process; "
                                  "wait for it to finish or stop it first") from None
         yield
     finally:
         os.close(fd)  # releases the lock
+
+
+def is_locked(run_dir: Path) -> bool:
+    """Whether a live process is training ``run_dir`` now (a momentary probe of its lock)."""
+    try:
+        with one_trainer(run_dir) if Path(run_dir).is_dir() else nullcontext():
+            return False
+    except RunFolderError:
+        return True
 
 
 # ---- atomic writes ------------------------------------------------------
@@ -123,11 +133,16 @@ def append_csv_row(path: Path, columns: tuple[str, ...], row: tuple) -> None:
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
-    """Columns of a run CSV as numpy arrays (``returns`` stays a list of arrays)."""
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        rows = list(reader)
-        columns = reader.fieldnames or []
+    """Columns of a run CSV as numpy arrays (``returns`` stays a list of arrays).
+
+    A last line without its newline is a row still being appended (or torn by a power
+    loss): it is left out, so a reader of a live run never sees half a row."""
+    text = Path(path).read_text()
+    if not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    reader = csv.DictReader(io.StringIO(text, newline=""))
+    rows = list(reader)
+    columns = reader.fieldnames or []
     out: dict[str, Any] = {}
     for name in columns:
         if name == "returns":

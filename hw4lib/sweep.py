@@ -1,140 +1,391 @@
-"""Several seeds at once: one process per seed, ``workers`` at a time, one progress display.
+"""Sweeps: a declared grid of arms × seeds, trained on Dask, on one machine or many.
 
-Each seed trains into ``<run_root>/seed<S>`` exactly as ``train`` would alone
-(same files, same numbers); processes use one torch thread each by default, so
-two workers fill two cores.
+A sweep file (TOML, kept in ``sweeps/``) names the env, the budget, the seeds and
+the arms; each arm is an algorithm plus config overrides and trains into
+``<folder>/seed<S>`` with the usual run folder contract::
+
+    env = "Hopper-v5"
+    total_steps = 300_000
+    seeds = [5, 6, 7, 8, 9]
+    root = "../results"                 # relative to this file; the arms' folders go under it
+
+    [train]                             # optional: TrainConfig fields for every run
+    checkpoint_every = 20_000
+
+    [arms.td3]                          # no overrides: the shipped defaults, the reference
+    algo = "td3"
+
+    [arms.td3-online]
+    algo = "td3"
+    folder = "ablations/td3-online"     # default: <root>/<arm name>
+    overrides = { behavior_actor = "online" }
+
+One engine for every backend: ``local`` is a ``distributed.LocalCluster`` of single-
+threaded worker processes on 127.0.0.1, ``dask`` a client of a running scheduler. A
+run is one task, ``training.run_to_budget``, which starts, continues or leaves its
+folder as it finds it, so a task re-run after its worker died resumes from the last
+checkpoint, and the same command run again after the driver died picks up every
+unfinished run. Progress is read from the run folders, never from the workers.
 """
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import os
-import queue
-import signal
-import threading
-from dataclasses import replace
+import logging
+import re
+import socket
+import sys
+import time
+import tomllib
+import uuid
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from typing import Any
 
-from tqdm.auto import tqdm
+import numpy as np
 
-from .config import DDPGConfig, TrainConfig, differences
+from . import runs
+from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, agent_config_for
 from .errors import UserFacingError
+
+BACKENDS = ("local", "dask")
+GRID_PREFIX = "sweep-"           # <arm folder>/sweep-<file stem>.toml: the grid, kept with its results
+CONNECT_TIMEOUT_S = 10           # an address where no scheduler answers is reported after this long
+POLL_S = 2.0                     # how often the driver reads the run folders
+_TOP_KEYS = {"env", "total_steps", "seeds", "root", "train", "arms"}
+_ARM_KEYS = {"algo", "folder", "overrides"}
+_SET_AT_TOP = {"env_id": "env", "total_steps": "total_steps", "seed": "seeds"}
+
+
+class SweepFileError(ValueError):
+    """A sweep that cannot start: a bad sweep file, settings that clash with a run, no scheduler."""
 
 
 class SweepError(UserFacingError):
-    """Some seeds of a sweep failed (each one named with its reason); the others ran to the end."""
+    """Some runs of a sweep failed (each one named with its reason); the others ran to the end."""
+
+
+@dataclass(frozen=True)
+class Arm:
+    name: str
+    agent_config: DDPGConfig
+    folder: Path
+    overrides: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One cell of the grid: what a worker needs to train it."""
+
+    arm: str
+    seed: int
+    agent_config: DDPGConfig
+    train_config: TrainConfig
+    run_dir: Path
+
+    @property
+    def label(self) -> str:
+        return f"{self.arm} seed {self.seed}"
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    train_config: TrainConfig   # every run's, but its seed
+    seeds: tuple[int, ...]
+    arms: tuple[Arm, ...]
+    text: str = ""              # the file as written, copied into each arm's folder
+
+    def jobs(self) -> list[Job]:
+        """Seed-major, so the arms of one seed (the pairs a comparison needs) finish together."""
+        return [Job(arm.name, seed, arm.agent_config, replace(self.train_config, seed=seed),
+                    arm.folder / f"seed{seed}") for seed in self.seeds for arm in self.arms]
 
 
 def seed_dir(run_root: Path, seed: int) -> Path:
     return Path(run_root) / f"seed{seed}"
 
 
-def _worker(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: Path, overwrite: bool, resume: bool,
-            updates: mp.Queue) -> None:
-    from .training import resume as resume_run
-    from .training import train
+# ---- the grid -------------------------------------------------------------
+def load_sweep(path: str | Path) -> Sweep:
+    """Read and check a sweep file; any problem is one ``SweepFileError`` naming it, before anything is written."""
+    path = Path(path)
+    if not path.is_file():
+        raise SweepFileError(f"sweep file {path} does not exist")
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SweepFileError(f"{path} is not valid TOML: {exc}") from None
 
-    seed = train_config.seed
-    parent = mp.parent_process()
+    def bad(message: str) -> SweepFileError:
+        return SweepFileError(f"{path}: {message}")
 
-    def report(step: int, status: str) -> None:
-        if parent is not None and not parent.is_alive():
-            # orphaned (the sweep was killed hard): stop rather than train on unseen; nobody reads the queue
-            # any more, and the run resumes from its last checkpoint as after any kill
-            os._exit(1)
-        updates.put((seed, step, status))
+    _no_unknown(data, _TOP_KEYS, "", bad)
+    for key in ("env", "total_steps", "seeds", "root", "arms"):
+        if key not in data:
+            raise bad(f"'{key}' is missing")
+    seeds = data["seeds"]
+    if not isinstance(seeds, list) or not seeds:
+        raise bad(f"'seeds' must be a non-empty list of integers, got {seeds!r}")
+    if any(not isinstance(s, int) or isinstance(s, bool) or s < 0 for s in seeds):
+        raise bad(f"'seeds' must hold integers >= 0, got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise bad(f"'seeds' has duplicates: {sorted(s for s in set(seeds) if seeds.count(s) > 1)}")
+    if not isinstance(data["root"], str) or not data["root"].strip():
+        raise bad(f"'root' must be a folder path, got {data['root']!r}")
+    train = data.get("train", {})
+    if not isinstance(train, dict):
+        raise bad("[train] must be a table of TrainConfig fields")
+    for key in train:
+        if key in _SET_AT_TOP:
+            raise bad(f"[train] sets '{key}'; give it as '{_SET_AT_TOP[key]}' at the top of the file")
+    _no_unknown(train, {f.name for f in fields(TrainConfig)}, "[train] ", bad, "a TrainConfig field")
+    try:
+        train_config = TrainConfig(env_id=data["env"], total_steps=data["total_steps"], seed=seeds[0], **train)
+    except (TypeError, ValueError) as exc:
+        raise bad(str(exc)) from None
+
+    arms_table = data["arms"]
+    if not isinstance(arms_table, dict) or not arms_table:
+        raise bad("[arms] must name at least one arm, e.g. [arms.td3] with algo = \"td3\"")
+    root = (path.parent / data["root"]).resolve()
+    arms = []
+    for name, spec in arms_table.items():
+        arms.append(_arm(name, spec, root, bad))
+    folders = [arm.folder for arm in arms]
+    for folder in folders:
+        if folders.count(folder) > 1:
+            raise bad(f"two arms train into the same folder {folder}")
+    return Sweep(path.stem, train_config, tuple(seeds), tuple(arms), text)
+
+
+def _arm(name: str, spec: Any, root: Path, bad) -> Arm:
+    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
+        raise bad(f"arm name {name!r} must be letters, digits, '_', '.' or '-'")
+    if not isinstance(spec, dict):
+        raise bad(f"arm '{name}' must be a table ([arms.{name}])")
+    _no_unknown(spec, _ARM_KEYS, f"arm '{name}' ", bad)
+    algo = spec.get("algo")
+    if algo not in AGENT_CONFIGS:
+        raise bad(f"arm '{name}': algo must be one of {', '.join(AGENT_CONFIGS)}, got {algo!r}")
+    overrides = spec.get("overrides", {})
+    if not isinstance(overrides, dict):
+        raise bad(f"arm '{name}': overrides must be a table of {AGENT_CONFIGS[algo].__name__} fields")
+    known = {f.name for f in fields(AGENT_CONFIGS[algo])}
+    _no_unknown(overrides, known, f"arm '{name}' overrides ", bad, f"a {AGENT_CONFIGS[algo].__name__} field")
+    try:
+        config = agent_config_for(algo, **overrides)
+    except (TypeError, ValueError) as exc:
+        raise bad(f"arm '{name}': {exc}") from None
+    folder = spec.get("folder", name)
+    if not isinstance(folder, str) or not folder.strip():
+        raise bad(f"arm '{name}': folder must be a path, got {folder!r}")
+    return Arm(name, config, (root / folder).resolve(), overrides)
+
+
+def _no_unknown(table: dict, known: set[str], where: str, bad, what: str = "a known field") -> None:
+    unknown = sorted(set(table) - known)
+    if unknown:
+        raise bad(f"{where}'{unknown[0]}' is not {what} (known: {', '.join(sorted(known))})")
+
+
+def one_arm(agent_config: DDPGConfig, train_config: TrainConfig, seeds: Sequence[int], root: str | Path) -> Sweep:
+    """``train --seeds``: one arm, its runs in ``root/seed<S>`` as always."""
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct and at least one, got {list(seeds)}")
+    arm = Arm(agent_config.algo, agent_config, Path(root).resolve(), {})
+    return Sweep("train", train_config, tuple(seeds), (arm,))
+
+
+# ---- the state of a run, read from its folder --------------------------------
+@dataclass(frozen=True)
+class RunProgress:
+    state: str                       # not started, running, stopped, complete
+    step: int
+    steps_per_second: float | None   # over the last episodes
+    last_eval: float | None          # mean return of the last deterministic evaluation
+    hosts: tuple[str, ...]           # every host it trained on, in order
+
+
+def run_progress(job: Job, probe_lock: bool = True) -> RunProgress:
+    run_dir = job.run_dir
+    if not (run_dir / runs.CONFIG).exists():
+        return RunProgress("not started", 0, None, None, ())
+    metadata = runs.read_json(run_dir / runs.METADATA) if (run_dir / runs.METADATA).exists() else {}
+    episodes = runs.read_csv(run_dir / runs.EPISODES) if (run_dir / runs.EPISODES).exists() else {}
+    evaluations = runs.read_csv(run_dir / runs.EVALUATIONS) if (run_dir / runs.EVALUATIONS).exists() else {}
+    steps, walls = episodes.get("step", np.array([])), episodes.get("wall_time", np.array([]))
+    step = int(max(metadata.get("step", 0), steps[-1] if len(steps) else 0))
+    rate = metadata.get("steps_per_second")
+    if len(steps) > 1:  # recent speed, not the whole run's average
+        k = max(len(steps) - 20, 0)
+        if walls[-1] > walls[k]:
+            rate = float((steps[-1] - steps[k]) / (walls[-1] - walls[k]))
+    means = evaluations.get("mean_return", np.array([]))
+    done = (run_dir / runs.FINAL).exists() and metadata.get("status") == "complete" \
+        and metadata.get("step", 0) >= job.train_config.total_steps
+    state = "complete" if done else ("running" if probe_lock and runs.is_locked(run_dir) else "stopped")
+    hosts = tuple(dict.fromkeys(e["host"] for e in metadata.get("ran_on", []))) \
+        or ((metadata["machine"]["host"],) if "host" in metadata.get("machine", {}) else ())
+    return RunProgress(state, step, rate, float(means[-1]) if len(means) else None, hosts)
+
+
+def status_table(sweep: Sweep) -> str:
+    """The grid's state from the run folders alone (no scheduler needed): one line per run."""
+    header = f"{'arm':<20} {'seed':>4}  {'state':<11} {'step':>9} {'steps/s':>8} {'last eval':>9}  ran on"
+    lines = [header]
+    for job in sweep.jobs():
+        p = run_progress(job)
+        rate = "-" if p.steps_per_second is None else f"{p.steps_per_second:.0f}"
+        ev = "-" if p.last_eval is None else f"{p.last_eval:.1f}"
+        lines.append(f"{job.arm:<20} {job.seed:>4}  {p.state:<11} {p.step:>9,} {rate:>8} {ev:>9}  "
+                     f"{', '.join(p.hosts) or '-'}")
+    return "\n".join(lines)
+
+
+# ---- running --------------------------------------------------------------
+def run_job(job: Job) -> dict[str, Any]:
+    """The task a worker runs: bring one run folder to its budget (see ``training.run_to_budget``)."""
+    from .training import run_to_budget
 
     try:
-        if resume and (run_dir / "checkpoint.pt").exists():
-            _check_same_settings(run_dir, agent_config, train_config)
-            resume_run(run_dir, total_steps=train_config.total_steps, flush_denormals=train_config.flush_denormals,
-                       progress=report)
-        else:
-            # in resume mode a folder without a checkpoint has nothing worth keeping
-            train(agent_config, train_config, run_dir, overwrite=overwrite or resume, progress=report)
-        updates.put((seed, train_config.total_steps, "done"))
-    except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises
-        updates.put((seed, -1, f"failed: {type(exc).__name__}: {exc}"))
+        from distributed import get_worker
+        worker = str(get_worker().name)
+    except (ImportError, ValueError):  # called outside a Dask worker
+        worker = None
+    if not job.run_dir.parent.is_dir():  # the driver made it: this machine does not see the driver's storage
+        raise SweepError(f"{socket.gethostname()} cannot see {job.run_dir.parent}: the results root must be "
+                         f"storage every worker sees (NFS or a shared mount)")
+    run = run_to_budget(job.agent_config, job.train_config, job.run_dir, progress=False, worker=worker)
+    return {"step": run.metadata.get("step"), "status": run.metadata.get("status")}
 
 
-def _check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig) -> None:
-    """A resumed seed must have been started with the settings asked for now."""
-    from .runs import read_agent_config, read_train_config
+@contextmanager
+def connect(backend: str, scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A ``distributed.Client``: of a fresh LocalCluster (``local``) or of the scheduler at ``scheduler``."""
+    import dask
+    from distributed import Client, LocalCluster
 
-    # the budget may grow, and flushing (float speed, not the algorithm) may be switched on for the rest
-    old_train = replace(read_train_config(run_dir), total_steps=train_config.total_steps,
-                        flush_denormals=train_config.flush_denormals)
-    for old, new in ((read_agent_config(run_dir), agent_config), (old_train, train_config)):
-        if old != new:
-            diff = [f"{k}={a!r} (asked {b!r})" for k, (a, b) in differences(old, new).items()]
-            raise ValueError(f"{run_dir} was trained with other settings: {', '.join(diff) or type(old).__name__}")
-
-
-def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: list[int], run_root: str | Path, *,
-                workers: int = 2, overwrite: bool = False, resume: bool = False, progress: bool = True) -> list[Path]:
-    """Train ``seeds`` in parallel processes; returns their run folders.
-
-    With ``resume``, a seed whose folder holds a checkpoint continues from it (extended
-    to ``train_config.total_steps`` if that is larger) and a finished seed is left as it
-    is, so the same command restarts a stopped sweep or lengthens a finished one.
-    """
+    if backend not in BACKENDS:
+        raise SweepFileError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "dask":
+        if scheduler is None:
+            raise SweepFileError("--backend dask needs --scheduler ADDRESS (e.g. tcp://10.0.0.5:8786)")
+        if workers is not None:
+            raise SweepFileError("--workers is for the local backend; a scheduler uses the workers it has")
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            raise SweepFileError(f"no Dask scheduler answered at {scheduler} within {CONNECT_TIMEOUT_S} s "
+                                 f"({type(exc).__name__})") from None
+        with client:
+            yield client
+        return
+    if scheduler is not None:
+        raise SweepFileError("--scheduler goes with --backend dask")
+    workers = 2 if workers is None else workers
     if workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers}")
-    if len(set(seeds)) != len(seeds) or not seeds:
-        raise ValueError(f"seeds must be distinct and at least one, got {seeds}")
-    run_root = Path(run_root)
-    jobs = [(replace(train_config, seed=s), seed_dir(run_root, s)) for s in seeds]
-    if not resume:  # refuse before any process starts, so nothing is half-written
-        from .training import prepare_run_dir
-        for _, run_dir in jobs:
-            if run_dir.is_dir() and any(run_dir.iterdir()) and not overwrite:
-                prepare_run_dir(run_dir, overwrite=False)  # raises the usual one-line error
+        raise SweepFileError(f"workers must be a positive integer, got {workers}")
+    # the statistical profiler samples every thread each 10 ms: no use here, and it competes for the GIL
+    with dask.config.set({"distributed.worker.profile.enabled": False}), \
+            LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address=None, silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        yield client
 
-    ctx = mp.get_context("spawn")  # fresh interpreters: no forked torch thread pools
-    updates = ctx.Queue()
-    bars = {s: tqdm(total=train_config.total_steps, position=i, desc=f"{agent_config.algo} seed {s}", unit="step",
-                    disable=not progress, dynamic_ncols=True, leave=True) for i, s in enumerate(seeds)}
-    pending, running, failures = list(jobs), {}, []
-    previous_handler = None
-    if threading.current_thread() is threading.main_thread():
-        # `kill` (SIGTERM) ends the sweep like Ctrl-C does: through the `finally` that stops the workers
-        previous_handler = signal.signal(signal.SIGTERM, _raise_keyboard_interrupt)
-    try:
-        while pending or running:
-            while pending and len(running) < workers:
-                cfg, run_dir = pending.pop(0)
-                proc = ctx.Process(target=_worker, args=(agent_config, cfg, run_dir, overwrite, resume, updates))
-                proc.start()
-                running[cfg.seed] = proc
-                bars[cfg.seed].reset()  # its clock starts now, not when the sweep did
-            try:
-                seed, step, status = updates.get(timeout=1.0)
-            except queue.Empty:
-                for seed, proc in list(running.items()):
-                    if not proc.is_alive():  # died without a word (e.g. killed)
-                        failures.append(f"seed {seed}: process exited with code {proc.exitcode}")
-                        running.pop(seed)
+
+def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = None, workers: int | None = None,
+              progress: bool = True, only: Sequence[str] = ()) -> list[Path]:
+    """Train every run of ``sweep`` not yet finished; returns the run folders.
+
+    Finished runs are left untouched, stopped ones continue from their last checkpoint, and a
+    folder still held by another process (an orphaned run of an earlier sweep) is waited for.
+    ``only`` picks cells as ``ARM`` or ``ARM:SEED``. Raises ``SweepError`` naming every run that
+    failed, after the others have finished.
+    """
+    jobs = _select(sweep.jobs(), only)
+    todo = []
+    for job in jobs:  # everything a run folder could refuse is asked here, before anything is written
+        if (job.run_dir / runs.CONFIG).exists():
+            from .training import check_same_settings
+            check_same_settings(job.run_dir, job.agent_config, job.train_config)
+            if run_progress(job, probe_lock=False).state == "complete":
                 continue
-            if step >= 0:
-                bars[seed].update(step - bars[seed].n)
-                bars[seed].set_postfix_str(status, refresh=False)
-            if status == "done" or step < 0:
-                if step < 0:
-                    failures.append(f"seed {seed}: {status}")
-                running.pop(seed).join()
-    finally:
-        for proc in running.values():
-            proc.terminate()
-        for proc in running.values():
-            proc.join()
-        for bar in bars.values():
-            bar.close()
-        if previous_handler is not None:
-            signal.signal(signal.SIGTERM, previous_handler)
+        elif job.run_dir.is_dir() and any(job.run_dir.iterdir()):
+            raise SweepFileError(f"{job.run_dir} is not empty and holds no hw4lib run")
+        todo.append(job)
+    if not todo:
+        print(f"all {len(jobs)} runs of {sweep.name} are complete", file=sys.stderr)
+        return [job.run_dir for job in jobs]
+    with connect(backend, scheduler, workers) as client:
+        _keep_grid(sweep)
+        for job in todo:
+            if runs.is_locked(job.run_dir):
+                print(f"{job.label}: {job.run_dir} is being trained by another process (an orphaned run of an "
+                      f"earlier sweep?); waiting for it", file=sys.stderr)
+        futures = {client.submit(run_job, job, key=f"{job.arm}-seed{job.seed}-{uuid.uuid4().hex[:8]}",
+                                 pure=False): job for job in todo}
+        failures = _watch(futures, jobs, progress)
     if failures:
         raise SweepError("; ".join(failures))
-    return [run_dir for _, run_dir in jobs]
+    return [job.run_dir for job in jobs]
 
 
-def _raise_keyboard_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
+def _select(jobs: list[Job], only: Sequence[str]) -> list[Job]:
+    if not only:
+        return jobs
+    picked = []
+    for cell in only:
+        arm, _, seed = cell.partition(":")
+        match = [j for j in jobs if j.arm == arm and (not seed or str(j.seed) == seed)]
+        if not match:
+            raise SweepFileError(f"--only {cell}: no such run in the grid (arms: "
+                                 f"{', '.join(dict.fromkeys(j.arm for j in jobs))}; seeds as ARM:SEED)")
+        picked += [j for j in match if j not in picked]
+    return [j for j in jobs if j in picked]
+
+
+def _keep_grid(sweep: Sweep) -> None:
+    """The sweep file goes into each arm's folder, so the results say which grid they belong to."""
+    for arm in sweep.arms:
+        arm.folder.mkdir(parents=True, exist_ok=True)
+        if sweep.text:
+            runs.atomic_write_bytes(arm.folder / f"{GRID_PREFIX}{sweep.name}.toml", sweep.text.encode())
+
+
+def _watch(futures: dict[Any, Job], jobs: list[Job], progress: bool) -> list[str]:
+    """Wait for every future, showing one line per run read from its folder; the failures, one line each."""
+    from tqdm.auto import tqdm
+
+    width = max(len(j.label) for j in jobs)
+    bars = {job: tqdm(total=job.train_config.total_steps, position=i, desc=job.label.ljust(width), unit="step",
+                      disable=not progress, dynamic_ncols=True, leave=True) for i, job in enumerate(jobs)}
+    failures, pending = [], dict(futures)
+    try:
+        while True:
+            for job, bar in bars.items():
+                p = run_progress(job, probe_lock=False)
+                bar.update(p.step - bar.n)
+                rate = "" if p.steps_per_second is None else f"{p.steps_per_second:.0f} steps/s"
+                ev = "" if p.last_eval is None else f"eval {p.last_eval:.0f}"
+                bar.set_postfix_str(", ".join(x for x in (rate, ev) if x), refresh=False)
+                bar.refresh()
+            for future, job in list(pending.items()):
+                if future.done():
+                    del pending[future]
+                    if future.status == "finished":
+                        if not progress:
+                            print(f"{job.label}: complete ({job.run_dir})", file=sys.stderr)
+                    elif future.status == "cancelled":
+                        failures.append(f"{job.label}: cancelled by the scheduler")
+                    else:
+                        exc = future.exception()
+                        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+                        failures.append(f"{job.label}: {type(exc).__name__}: {reason}")
+            if not pending:
+                return failures
+            time.sleep(POLL_S)
+    finally:
+        for bar in bars.values():
+            bar.close()

@@ -12,6 +12,7 @@ import io
 import math
 import os
 import platform
+import socket
 import subprocess
 import sys
 import time
@@ -27,7 +28,7 @@ from tqdm.auto import tqdm
 from . import runs
 from .agents import DDPG, make_agent
 from .buffer import ReplayBuffer
-from .config import DDPGConfig, TrainConfig
+from .config import DDPGConfig, TrainConfig, differences
 from .envs import env_spec, make_env
 from .errors import UserFacingError
 
@@ -60,6 +61,20 @@ def use_numerics(cfg: TrainConfig) -> None:
     long Hopper episodes are chaotic: a replay with other settings would not match evaluations.csv."""
     torch.set_num_threads(cfg.torch_threads)
     torch.set_flush_denormal(cfg.flush_denormals)
+
+
+def resolve_device(name: str) -> torch.device:
+    """'cpu', 'cuda', or 'auto' (CUDA when this machine has it, else the CPU)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device 'cuda' was asked for, but torch sees no CUDA device on this machine "
+                         f"({socket.gethostname()}); use --device cpu or auto")
+    return torch.device(name)
+
+
+def _device_record(device: torch.device) -> str:
+    return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
 
 
 def evaluation_seeds(seed: int, episodes: int) -> list[int]:
@@ -127,7 +142,8 @@ def _metadata(train_config: TrainConfig) -> dict:
             "versions": {"python": platform.python_version(), "torch": torch.__version__,
                          "gymnasium": gymnasium.__version__, "mujoco": mujoco_version, "numpy": np.__version__},
             "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                        "cpus": os.cpu_count(), "torch_threads": train_config.torch_threads},
+                        "cpus": os.cpu_count(), "torch_threads": train_config.torch_threads,
+                        "host": socket.gethostname()},
             "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "status": "running", "step": 0, "wall_time": 0.0}
 
 
@@ -150,14 +166,58 @@ def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Pa
           overwrite: bool = False, progress: Progress = True) -> runs.Run:
     """Train a new run into ``run_dir`` and return it loaded."""
     run_dir = Path(run_dir)
-    env = make_env(train_config.env_id)  # validates the env before anything is written
-    spec = env_spec(env, train_config.env_id)
-    env.close()
+    spec = _checked_spec(train_config)
     with runs.one_trainer(run_dir):  # before anything is checked or replaced
         prepare_run_dir(run_dir, overwrite)
-        runs.write_config(run_dir, agent_config, train_config, spec)
-        runs.write_json(run_dir / runs.METADATA, _metadata(train_config))
-        return _run_loop(run_dir, resume_from=None, progress=progress)
+        return _start(run_dir, agent_config, train_config, spec, progress)
+
+
+def run_to_budget(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
+                  progress: Progress = False, worker: str | None = None) -> runs.Run:
+    """Bring ``run_dir`` to ``train_config.total_steps``, whatever it holds: start it (missing or
+    empty folder), continue it from its last checkpoint, extend it, or leave a finished one
+    untouched. A sweep's unit of work, so running it again after any kill is always safe.
+
+    It waits while another process trains the folder (an orphaned run of an earlier sweep,
+    which Dask does not stop), so a run is never trained twice at once. ``worker`` names
+    where it runs, for ``ran_on`` in metadata.json.
+    """
+    run_dir = Path(run_dir)
+    spec = _checked_spec(train_config)
+    with runs.one_trainer(run_dir, wait=True):
+        if not (run_dir / runs.CONFIG).exists():
+            prepare_run_dir(run_dir, overwrite=False)  # refuses a folder holding something else
+            return _start(run_dir, agent_config, train_config, spec, progress, worker)
+        check_same_settings(run_dir, agent_config, train_config)
+        return _continue(run_dir, train_config.total_steps, train_config.flush_denormals, progress, worker)
+
+
+def check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig) -> None:
+    """A run continued by a sweep must have been started with the settings asked for now."""
+    # the budget may grow, and flushing (float speed, not the algorithm) may be switched on for the rest
+    old_train = replace(runs.read_train_config(run_dir), total_steps=train_config.total_steps,
+                        flush_denormals=train_config.flush_denormals)
+    for old, new in ((runs.read_agent_config(run_dir), agent_config), (old_train, train_config)):
+        if old != new:
+            diff = [f"{k}={a!r} (asked {b!r})" for k, (a, b) in differences(old, new).items()]
+            raise ValueError(f"{run_dir} was trained with other settings: {', '.join(diff) or type(old).__name__}")
+
+
+def _checked_spec(train_config: TrainConfig):
+    """The env's spec; a bad env id or device is refused here, before anything is written."""
+    resolve_device(train_config.device)
+    env = make_env(train_config.env_id)
+    try:
+        return env_spec(env, train_config.env_id)
+    finally:
+        env.close()
+
+
+def _start(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig, spec, progress: Progress,
+           worker: str | None = None) -> runs.Run:
+    runs.write_config(run_dir, agent_config, train_config, spec)
+    runs.write_json(run_dir / runs.METADATA, _metadata(train_config))
+    return _run_loop(run_dir, resume_from=None, progress=progress, worker=worker)
 
 
 def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denormals: bool | None = None,
@@ -174,14 +234,20 @@ def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denorma
         return _continue(run_dir, total_steps, flush_denormals, progress)
 
 
-def _continue(run_dir: Path, total_steps: int | None, flush_denormals: bool | None, progress: Progress) -> runs.Run:
+def _continue(run_dir: Path, total_steps: int | None, flush_denormals: bool | None, progress: Progress,
+              worker: str | None = None) -> runs.Run:
     cfg = runs.read_train_config(run_dir)
     new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
                   flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
     if new.total_steps < cfg.total_steps:
         raise ValueError(f"{run_dir} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
                          f"(asked for {new.total_steps})")
+    if (run_dir / runs.FINAL).exists() and new.total_steps == cfg.total_steps:
+        return runs.load_run(run_dir)  # finished: nothing is read but its records, nothing is written
     checkpoint = runs.load_checkpoint(run_dir) if runs.has_checkpoint(run_dir) else None
+    if checkpoint is None and (run_dir / runs.FINAL).exists():  # committed results keep no checkpoint
+        raise runs.RunFolderError(f"{run_dir} is finished and holds no checkpoint to continue from "
+                                  f"(checkpoints are not committed), so it cannot be extended")
     finished = checkpoint is not None and checkpoint["state"]["step"] >= cfg.total_steps
     if checkpoint is not None and checkpoint["state"]["step"] < new.total_steps and not _at_episode_end(checkpoint):
         # a finished run's last checkpoint sits mid-episode (at its old total_steps); the one before it is at
@@ -193,7 +259,7 @@ def _continue(run_dir: Path, total_steps: int | None, flush_denormals: bool | No
     if new.total_steps != cfg.total_steps or (new != cfg and not finished):
         _record_extension(run_dir, new, checkpoint)
     # no checkpoint: stopped before its first one, nothing to keep, start over
-    return _run_loop(run_dir, resume_from=checkpoint, progress=progress)
+    return _run_loop(run_dir, resume_from=checkpoint, progress=progress, worker=worker)
 
 
 def _record_extension(run_dir: Path, new: TrainConfig, checkpoint: dict | None) -> None:
@@ -215,13 +281,17 @@ def _at_episode_end(checkpoint: dict) -> bool:
     return state["step"] == 0 or (bool(state["episodes"]) and state["episodes"][-1][1] == state["step"])
 
 
-def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress) -> runs.Run:
+def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress, worker: str | None = None) -> runs.Run:
     agent_config, cfg = runs.read_agent_config(run_dir), runs.read_train_config(run_dir)
+    device = resolve_device(cfg.device)
+    from_step = resume_from["state"]["step"] if resume_from is not None else 0
+    if from_step < cfg.total_steps:
+        _record_where(run_dir, device, from_step, worker, resumed=resume_from is not None)
     previous_threads = torch.get_num_threads()
     use_numerics(cfg)
     env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
     try:
-        return _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress)
+        return _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress, device)
     finally:
         env.close()
         eval_env.close()
@@ -229,10 +299,26 @@ def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress) -> ru
         torch.set_flush_denormal(False)  # torch's default; it cannot be read back
 
 
-def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress) -> runs.Run:
+def _record_where(run_dir: Path, device: torch.device, from_step: int, worker: str | None, resumed: bool) -> None:
+    """Append where this stretch of the run trains (host, worker, process, device, first step) to ``ran_on``.
+
+    A run resumes only on the device type it started on: CUDA and CPU kernels round differently,
+    so a run continued on the other would no longer be the run its first steps belong to."""
+    metadata = runs.read_json(run_dir / runs.METADATA)
+    started_on = metadata.get("ran_on", [{"device": "cpu"}])[0]["device"]  # runs from before ran_on: CPU
+    if resumed and (started_on == "cpu") != (device.type == "cpu"):
+        raise runs.RunFolderError(f"{run_dir} started on {started_on} and would continue on "
+                                  f"{_device_record(device)}; a run resumes only on the device type it started "
+                                  f"on (--device {'cpu' if started_on == 'cpu' else 'cuda'})")
+    entry = {"host": socket.gethostname(), "worker": worker, "pid": os.getpid(), "device": _device_record(device),
+             "from_step": from_step, "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    runs.write_json(run_dir / runs.METADATA, {**metadata, "ran_on": metadata.get("ran_on", []) + [entry]})
+
+
+def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress, device) -> runs.Run:
     spec = env_spec(env, cfg.env_id)
-    agent = make_agent(spec, agent_config, cfg.seed)
-    buffer = ReplayBuffer(spec.obs_dim, spec.act_dim, agent_config.buffer_size, seed=cfg.seed + 2)
+    agent = make_agent(spec, agent_config, cfg.seed, device=device)
+    buffer = ReplayBuffer(spec.obs_dim, spec.act_dim, agent_config.buffer_size, seed=cfg.seed + 2, device=device)
     warmup_rng = np.random.default_rng(cfg.seed + 3)  # uniform actions during learning_starts
     state = LoopState()
     metadata = runs.read_json(run_dir / runs.METADATA)
