@@ -9,6 +9,8 @@ Everything is exact linear algebra on small finite MDPs, so the claims proved in
 * Eq. (2), the same objective weighted by a behaviour distribution d and maximised
   jointly over the product of simplices (:func:`solve_eq2`);
 * Eq. (1) by brute force over a grid of two-action policies (:func:`solve_eq1_grid`);
+* a state that the behaviour policy never visits, where a maximiser of Eq. (2) lowers the
+  value and Eq. (3) does not (:func:`unreachable_state_example`);
 * the performance difference lemma (:func:`performance_difference`).
 
 Conventions: ``P[s, a, s']`` transition probabilities, ``R[s, a]`` rewards, a policy
@@ -237,14 +239,18 @@ def solve_eq1_grid(
 ) -> np.ndarray:
     """Eq. (1) by brute force, for a two-action MDP in the direct parametrisation theta = pi.
 
-    Feasible set: policies with pi(0|s) on a grid of ``n_grid`` points in [0, 1] plus the
-    value pi_k(0|s), so theta_k itself is feasible. D(theta, theta_k) is the sum over
-    states of the row distances. Returns the exact maximiser over this finite set.
+    Feasible set: policies with pi(0|s) on a grid of ``n_grid`` points in the open interval
+    (0, 1) (step 1 / (n_grid + 1)) plus the value pi_k(0|s), so theta_k itself is feasible.
+    D(theta, theta_k) is the sum over states of the row distances. The grid leaves out 0 and
+    1 so that, for a full-support pi_k, every feasible policy has full support and D is finite
+    between any two of them, KL included, as the proof of 1(a) assumes (D real valued); a
+    pi_k for which D is infinite somewhere on the grid is refused. Returns the exact
+    maximiser over this finite set.
     """
     S = mdp.n_states
     if mdp.n_actions != 2:
         raise ValueError("solve_eq1_grid needs a two-action MDP")
-    grid = np.linspace(0.0, 1.0, n_grid)
+    grid = np.linspace(0.0, 1.0, n_grid + 2)[1:-1]
     axes = [np.append(grid, pi_k[s, 0]) for s in range(S)]
     p0 = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, S)  # (N, S)
     pis = np.stack([p0, 1.0 - p0], axis=-1)  # (N, S, 2)
@@ -252,6 +258,8 @@ def solve_eq1_grid(
     r_pi = (pis * mdp.R).sum(axis=-1)
     V = np.linalg.solve(np.eye(S) - mdp.gamma * P_pi, r_pi[..., None])[..., 0]  # (N, S)
     D = distance(pis, pi_k[None], kind).sum(axis=-1)
+    if not np.isfinite(D).all():
+        raise ValueError(f"D(theta, theta_k) is infinite on the grid ({kind}): pi_k needs full support")
     objective = V @ rho - D / eta  # V^{pi_k}(rho) is a constant and does not move the argmax
     return pis[int(np.argmax(objective))]
 
@@ -268,6 +276,60 @@ def sampled_update(
     idx = np.unique(states)
     new[idx] = per_state_update(pi_k[idx], Q[idx], eta, kind)
     return new
+
+
+@dataclass(frozen=True)
+class UnreachableStateExample:
+    """The MDP of :func:`unreachable_state_example` and the two updates from pi_k."""
+
+    mdp: MDP
+    rho: np.ndarray
+    """Initial distribution: the point mass on state 1."""
+    behaviour: np.ndarray
+    """The behaviour policy pi_hat: action 0 at state 1 (uniform at state 0)."""
+    pi_k: np.ndarray
+    """The current policy: uniform."""
+    s0: int
+    """The state that pi_hat never visits from rho when epsilon = 0 (state 0)."""
+    d: np.ndarray
+    """d_rho^{pi_hat}, as :func:`occupancy` computes it."""
+    eq2: np.ndarray
+    """A maximiser of Eq. (2) with weights d: :func:`solve_eq2` with the free rows (d = 0) on argmin_a Q^{pi_k}."""
+    eq3: np.ndarray
+    """The maximiser of Eq. (3) (unique for both distances: the objective is strictly concave)."""
+
+
+def unreachable_state_example(kind: Distance, eta: float = 1.0, epsilon: float = 0.0) -> UnreachableStateExample:
+    """A state s0 with d_rho^{pi_hat}(s0) = 0 where a maximiser of Eq. (2) makes V drop.
+
+    Two states s0 = 0 and s1 = 1, two actions, gamma = 1/2. From s0 both actions move
+    to s1, with rewards R(s0, a0) = 1 and R(s0, a1) = 0. From s1, a1 moves to s0 and a0
+    stays at s1 (with probability 1 - epsilon; it moves to s0 with probability epsilon);
+    both earn 0. rho is the point mass on s1, pi_hat takes a0 at s1, pi_k is uniform, so
+    V^{pi_k} = (0.6, 0.2) and Q^{pi_k} = [[1.1, 0.1], [0.1, 0.3]].
+
+    With epsilon = 0, s0 has no incoming transition under pi_hat and rho(s0) = 0, so
+    d_rho^{pi_hat}(s0) = 0 exactly, also in floating point: the row of s0 in
+    (I - gamma P_pi_hat)^T is the unit vector e_0, which is the pivot of column 0
+    (1 > gamma), so the LU solve in :func:`occupancy` gives 0.0 there. Eq. (2) then leaves
+    the row of s0 free, and the maximiser ``eq2`` that puts it on a1 has V = (0, 0): lower
+    at s0, and at s1 too, since it moves from s1 to s0. ``eq3`` improves at both states,
+    as 1(c) says. With epsilon > 0, s0 is reachable, d > 0 everywhere, and ``eq2`` equals
+    ``eq3`` (1(b)): the free-row choice no longer exists.
+    """
+    P = np.zeros((2, 2, 2))
+    P[0, :, 1] = 1.0
+    P[1, 0] = [epsilon, 1.0 - epsilon]
+    P[1, 1] = [1.0, 0.0]
+    mdp = MDP(P=P, R=np.array([[1.0, 0.0], [0.0, 0.0]]), gamma=0.5)
+    rho, behaviour, pi_k, s0 = np.array([0.0, 1.0]), np.array([[0.5, 0.5], [1.0, 0.0]]), np.full((2, 2), 0.5), 0
+    d = occupancy(mdp, behaviour, rho)
+    Q = q_values(mdp, pi_k)
+    worst = np.eye(2)[Q.argmin(axis=1)]
+    return UnreachableStateExample(
+        mdp=mdp, rho=rho, behaviour=behaviour, pi_k=pi_k, s0=s0, d=d,
+        eq2=solve_eq2(pi_k, Q, d, eta, kind, free_rows=worst), eq3=per_state_update(pi_k, Q, eta, kind),
+    )
 
 
 def policy_iteration(mdp: MDP, max_iter: int = 1_000) -> tuple[np.ndarray, np.ndarray]:

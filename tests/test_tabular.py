@@ -209,6 +209,21 @@ def test_eq1_grid_maximiser_satisfies_part_a(kind: str) -> None:
         assert gap >= tb.distance(new, theta, kind).sum() - 1e-12
 
 
+def test_eq1_grid_stays_where_d_is_finite() -> None:
+    rng = _rng(14)
+    mdp = tb.random_mdp(2, 2, 0.8, rng)
+    rho = np.array([0.5, 0.5])
+    theta = tb.random_policy(2, 2, rng)
+    for _ in range(5):  # iterates of Eq. (1) stay inside the grid, so KL stays finite at every step
+        new = tb.solve_eq1_grid(mdp, theta, rho, 100.0, "kl", n_grid=9)
+        assert 0.0 < new.min() and np.isfinite(tb.distance(new, theta, "kl")).all()
+        theta = new
+    # A large step reached an end of the grid, so the open interval mattered.
+    assert new[:, 0].min() == pytest.approx(0.1) or new[:, 0].max() == pytest.approx(0.9)
+    with pytest.raises(ValueError, match="infinite"):
+        tb.solve_eq1_grid(mdp, np.array([[1.0, 0.0], [0.5, 0.5]]), rho, 1.0, "kl")
+
+
 @pytest.mark.parametrize("kind", KINDS)
 def test_eq2_solved_directly_equals_eq3(kind: str) -> None:
     rng = _rng(11)
@@ -241,6 +256,37 @@ def test_eq2_leaves_zero_weight_rows_free(kind: str) -> None:
     assert Q[0].min() < tb.policy_evaluation(mdp, pi_k)[0]
     with pytest.raises(ValueError):
         tb.solve_eq2(pi_k, Q, np.zeros(4), 1.0, kind)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_unreachable_state_breaks_eq2_but_not_eq3(kind: str) -> None:
+    ex = tb.unreachable_state_example(kind, eta=1.0)
+    s0, others = ex.s0, np.arange(2) != ex.s0
+    # s0 is never visited by pi_hat from rho: d(s0) is exactly zero, not merely small.
+    assert ex.rho[s0] == 0.0 and (tb.transition_matrix(ex.mdp, ex.behaviour)[:, s0] == 0.0).all()
+    assert ex.d[s0] == 0.0 and (ex.d[others] > 0).all()
+    Q = tb.q_values(ex.mdp, ex.pi_k)
+    V_k, V_2, V_3 = (tb.policy_evaluation(ex.mdp, p) for p in (ex.pi_k, ex.eq2, ex.eq3))
+    np.testing.assert_allclose(V_k, [0.6, 0.2], atol=1e-12)
+    # eq2 maximises Eq. (2): it matches Eq. (3) where d > 0 and has the same objective as eq3,
+    # which maximises Eq. (2) by 1(b) step 1; at s0 it moved away from pi_k, to the worst action.
+    np.testing.assert_allclose(ex.eq2[others], ex.eq3[others], atol=1e-9)
+    assert tb.eq2_objective(ex.eq2, ex.pi_k, Q, ex.d, 1.0, kind) == pytest.approx(
+        tb.eq2_objective(ex.eq3, ex.pi_k, Q, ex.d, 1.0, kind), abs=1e-12)
+    np.testing.assert_array_equal(ex.eq2[s0], np.eye(2)[Q[s0].argmin()])
+    assert np.abs(ex.eq2[s0] - ex.pi_k[s0]).max() == 0.5
+    # ... and it lowers V at s0 (rho' = point mass at s0) and at the training rho as well.
+    assert V_2[s0] < V_k[s0] - 0.5 and V_2 @ ex.rho < V_k @ ex.rho - 0.1
+    # The maximiser of Eq. (3) (unique for both distances) improves at every state, strictly at s0.
+    assert (V_3 >= V_k - 1e-12).all() and V_3[s0] > V_k[s0] + 0.2
+
+    # The same MDP with one small transition probability into s0: d > 0 everywhere, and the
+    # maximiser of Eq. (2), with the same adversarial fill offered, is Eq. (3)'s and improves.
+    reach = tb.unreachable_state_example(kind, eta=1.0, epsilon=0.01)
+    assert (reach.d > 1e-3).all()
+    np.testing.assert_allclose(reach.eq2, reach.eq3, atol=1e-9)
+    V_k, V_2 = tb.policy_evaluation(reach.mdp, reach.pi_k), tb.policy_evaluation(reach.mdp, reach.eq2)
+    assert (V_2 >= V_k - 1e-12).all() and V_2[s0] > V_k[s0] + 0.2
 
 
 @pytest.mark.parametrize("kind", KINDS)
