@@ -291,7 +291,11 @@ def connect(backend: str, scheduler: str | None, workers: int | None) -> Iterato
     # the statistical profiler samples every thread each 10 ms: no use here, and it competes for the GIL
     with dask.config.set({"distributed.worker.profile.enabled": False}), \
             LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                         dashboard_address=None, silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+                         # the scheduler's HTTP server (health checks) starts anyway: a free loopback port,
+                         # not 8787, and no dashboard on it
+                         dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
+                         # a failed run is reported once, by the driver, in one line: not by each worker's log too
+                         silence_logs=logging.CRITICAL) as cluster, Client(cluster) as client:
         yield client
 
 

@@ -256,6 +256,8 @@ def _continue(run_dir: Path, total_steps: int | None, flush_denormals: bool | No
         checkpoint = runs.load_trusted(previous) if previous.exists() else None
         if checkpoint is not None and not _at_episode_end(checkpoint):
             raise runs.RunFolderError(f"{run_dir} has no checkpoint at an episode end to continue from")
+    if checkpoint is not None:
+        _check_device(run_dir, resolve_device(cfg.device))  # before anything is rewritten
     if new.total_steps != cfg.total_steps or (new != cfg and not finished):
         _record_extension(run_dir, new, checkpoint)
     # no checkpoint: stopped before its first one, nothing to keep, start over
@@ -286,7 +288,7 @@ def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress, worke
     device = resolve_device(cfg.device)
     from_step = resume_from["state"]["step"] if resume_from is not None else 0
     if from_step < cfg.total_steps:
-        _record_where(run_dir, device, from_step, worker, resumed=resume_from is not None)
+        _record_where(run_dir, device, from_step, worker)
     previous_threads = torch.get_num_threads()
     use_numerics(cfg)
     env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
@@ -299,17 +301,20 @@ def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress, worke
         torch.set_flush_denormal(False)  # torch's default; it cannot be read back
 
 
-def _record_where(run_dir: Path, device: torch.device, from_step: int, worker: str | None, resumed: bool) -> None:
-    """Append where this stretch of the run trains (host, worker, process, device, first step) to ``ran_on``.
-
-    A run resumes only on the device type it started on: CUDA and CPU kernels round differently,
+def _check_device(run_dir: Path, device: torch.device) -> None:
+    """A run resumes only on the device type it started on: CUDA and CPU kernels round differently,
     so a run continued on the other would no longer be the run its first steps belong to."""
-    metadata = runs.read_json(run_dir / runs.METADATA)
+    metadata = runs.read_json(run_dir / runs.METADATA) if (run_dir / runs.METADATA).exists() else {}
     started_on = metadata.get("ran_on", [{"device": "cpu"}])[0]["device"]  # runs from before ran_on: CPU
-    if resumed and (started_on == "cpu") != (device.type == "cpu"):
+    if (started_on == "cpu") != (device.type == "cpu"):
         raise runs.RunFolderError(f"{run_dir} started on {started_on} and would continue on "
                                   f"{_device_record(device)}; a run resumes only on the device type it started "
                                   f"on (--device {'cpu' if started_on == 'cpu' else 'cuda'})")
+
+
+def _record_where(run_dir: Path, device: torch.device, from_step: int, worker: str | None) -> None:
+    """Append where this stretch of the run trains (host, worker, process, device, first step) to ``ran_on``."""
+    metadata = runs.read_json(run_dir / runs.METADATA)
     entry = {"host": socket.gethostname(), "worker": worker, "pid": os.getpid(), "device": _device_record(device),
              "from_step": from_step, "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
     runs.write_json(run_dir / runs.METADATA, {**metadata, "ran_on": metadata.get("ran_on", []) + [entry]})

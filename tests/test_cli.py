@@ -1,5 +1,6 @@
 """The command line: a real run, and bad input refused in one line with nothing written."""
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -139,15 +140,18 @@ def test_sweep_trains_each_seed_into_its_own_folder(tmp_path):
 
 
 def test_sweep_names_the_seed_it_could_not_train_in_one_line_and_trains_the_others(tmp_path, capsys):
-    from hw4lib.runs import one_trainer
-
     root = tmp_path / "sweep"
-    with one_trainer(root / "seed1"):  # another process (here: this one) is training seed 1
-        assert main(["train", *SMALL, "--seeds", "0", "1", "--workers", "2", "--run-dir", str(root)]) == 1
-    err = capsys.readouterr().err
-    assert err.startswith("error: seed 1: failed: RunFolderError:") and "being trained by another process" in err
-    assert err.count("\n") == 1  # one line, no traceback
-    assert (root / "seed0" / "final.pt").exists() and list((root / "seed1").iterdir()) == []
+    assert main(["train", *SMALL, "--seeds", "0", "1", "--workers", "2", "--run-dir", str(root)]) == 0
+    capsys.readouterr()
+    shutil.rmtree(root / "seed0")
+    (root / "seed1" / "final.pt").unlink()  # seed 1 unfinished, with checkpoints nobody can read
+    for name in ("checkpoint.pt", "checkpoint.prev.pt"):
+        (root / "seed1" / name).write_bytes(b"not a checkpoint")
+    assert main(["train", *SMALL, "--seeds", "0", "1", "--workers", "2", "--resume", "--run-dir", str(root)]) == 1
+    err = capsys.readouterr().err.splitlines()  # --no-progress: a line as each run finishes, then the error
+    assert err[0].startswith("td3 seed 0: complete") and len(err) == 2
+    assert err[1].startswith("error: td3 seed 1: RunFolderError: no usable checkpoint in")
+    assert (root / "seed0" / "final.pt").exists() and not (root / "seed1" / "final.pt").exists()
 
 
 @pytest.mark.parametrize("cls", [render.RenderBackendError, training.NumericalError, sweep.SweepError,
