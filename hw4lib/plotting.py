@@ -10,6 +10,7 @@ and nothing else, so a figure can be redrawn from ``results/`` at any time:
   steps, the mean over seeds with a 95% bootstrap confidence band over seeds,
   and the TD3 paper's Hopper numbers (Fujimoto et al. 2018) for reference;
 * ``compare_algorithms``: DDPG and TD3 on the same axes;
+* ``plot_performance_profile``: the fraction of runs above each return (``analysis``);
 * ``results_table`` / ``table_markdown`` / ``display_table``: final returns and
   the steps and wall time to a return threshold, per seed and mean ± std;
 * ``hyperparameter_table``: a run's config with the handout's symbols;
@@ -54,6 +55,7 @@ __all__ = [
     "moving_average",
     "plot_ablation",
     "plot_evaluations",
+    "plot_performance_profile",
     "plot_training_returns",
     "results_table",
     "table_markdown",
@@ -292,6 +294,37 @@ def compare_algorithms(groups: Mapping[str, Sequence[Run]], *, reference: bool =
     left.set_title(f"{names}: deterministic evaluation")
     right.set_title(f"{names}: training episodes")
     return fig
+
+
+def plot_performance_profile(groups: Mapping[str, Sequence[float] | np.ndarray], ax: Axes | None = None,
+                             taus: np.ndarray | None = None, *, score: str = "final evaluation return") -> Axes:
+    """Performance profile (Agarwal et al. 2021): for each return τ, the fraction of runs scoring above τ,
+    with a 95% bootstrap band over runs (``analysis.performance_profile``); one curve per group of per-run
+    scores (``analysis.run_scores``). It shows every run, not one summary: a curve above another at every
+    τ dominates it."""
+    from .analysis import performance_profile
+
+    values = {name: np.asarray(s, dtype=float) for name, s in groups.items() if len(s)}
+    if not values:
+        raise ValueError("no scores to plot")
+    ax = _axes(ax, figsize=(7.5, 4.5))
+    if taus is None:
+        every = np.concatenate(list(values.values()))
+        margin = 0.05 * (every.max() - every.min()) or 1.0
+        taus = np.linspace(min(0.0, every.min()) - margin, every.max() + margin, 500)
+    for i, (name, s) in enumerate(values.items()):
+        fraction, low, high = performance_profile(s, taus)
+        ax.plot(taus, fraction, color=f"C{i}", lw=2.0, drawstyle="steps-post", label=f"{name}: {len(s)} runs")
+        ax.fill_between(taus, low, high, color=f"C{i}", alpha=0.2, lw=0, step="post",
+                        label=f"{name}: 95% bootstrap CI over runs")
+    ax.set_xlabel(f"τ: {score}")
+    ax.set_ylabel("fraction of runs with score > τ")
+    ax.set_ylim(-0.02, 1.02)
+    if not ax.get_title():
+        ax.set_title(f"{' vs '.join(values)}: performance profile")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize="small", loc="lower left")
+    return ax
 
 
 # ---- tables ----------------------------------------------------------------

@@ -47,7 +47,7 @@ def text(nb: nbformat.NotebookNode) -> str:
     return "".join(o.get("text", "") for o in outputs(nb) if o["output_type"] == "stream")
 
 
-def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0) -> None:
+def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0, intervals: int = 1) -> None:
     outs = outputs(nb)
     assert not [o for o in outs if o["output_type"] == "error"]
     pngs = [o for o in outs if "image/png" in o.get("data", {})]
@@ -55,9 +55,12 @@ def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0) -> 
     videos = [o for o in outs if "<video" in o.get("data", {}).get("text/html", "")]
     assert len(videos) == 1 and "image/png" in videos[0]["data"], "the video output must carry a PNG filmstrip too"
     latex = [o["data"]["text/latex"] for o in outs if "text/latex" in o.get("data", {})]
-    # hyperparameters, results, critic bias, (TD3) the spread of late evaluations, one table per ablation arm
+    # hyperparameters, results, critic bias, (TD3) the spread of late evaluations, one table per ablation arm,
+    # then the interval estimates (TD3 beside DDPG runs: and the probability of improvement)
     spread = algo == "td3"
-    assert len(latex) == 3 + spread + ablations and all(r"\begin{tabular}" in t for t in latex)
+    assert len(latex) == 3 + spread + ablations + intervals and all(r"\begin{tabular}" in t for t in latex)
+    assert r"final eval: IQM [95\% CI]" in latex[3 + spread + ablations]
+    assert intervals == 1 or r"TD3 over DDPG" in latex[-1]
     assert "critic estimate" in latex[2] and "seeds whose final evaluation is below half of their best" in text(nb)
     assert not spread or "in the last 100,000 env steps of each run" in latex[3]
     assert "offscreen rendering backend:" in text(nb)
@@ -74,7 +77,7 @@ def smoke(executed_notebooks) -> dict[str, tuple[nbformat.NotebookNode, float]]:
 @pytest.mark.parametrize("algo", list(NAMES))
 def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(smoke, algo) -> None:
     nb, _ = smoke[algo]
-    check_executed(nb, algo)
+    check_executed(nb, algo, intervals=2 if algo == "td3" else 1)  # TD3: DDPG's smoke run exists, so P(X > Y)
     out = text(nb)
     assert f"training {algo.upper()}: 1 seed(s) x {SMOKE_STEPS:,} steps" in out
     assert f"{SMOKE_STEPS}/{SMOKE_STEPS} steps" in out
