@@ -31,6 +31,7 @@ unfinished run. Progress is read from the run folders, never from the workers.
 from __future__ import annotations
 
 import logging
+import os
 import re
 import socket
 import sys
@@ -255,11 +256,26 @@ def run_job(job: Job) -> dict[str, Any]:
         worker = str(get_worker().name)
     except (ImportError, ValueError):  # called outside a Dask worker
         worker = None
+    _heap_not_mmap()
     if not job.run_dir.parent.is_dir():  # the driver made it: this machine does not see the driver's storage
         raise SweepError(f"{socket.gethostname()} cannot see {job.run_dir.parent}: the results root must be "
                          f"storage every worker sees (NFS or a shared mount)")
     run = run_to_budget(job.agent_config, job.train_config, job.run_dir, progress=False, worker=worker)
     return {"step": run.metadata.get("step"), "status": run.metadata.get("status")}
+
+
+def _heap_not_mmap() -> None:
+    """Undo what Dask's nanny sets for its workers, MALLOC_TRIM_THRESHOLD_=65536: setting it turns off
+    glibc's adaptive mmap threshold, so every tensor above 128 KiB (a 256 x 400 activation) is mmap'd
+    and unmapped again, and page faults took half of the CPU time (training 1.3x slower, measured)."""
+    if "MALLOC_TRIM_THRESHOLD_" not in os.environ or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    libc = ctypes.CDLL(None)
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's mallopt parameters
+    libc.mallopt(m_mmap_threshold, 64 << 20)
+    libc.mallopt(m_trim_threshold, 256 << 20)
 
 
 @contextmanager
@@ -289,7 +305,8 @@ def connect(backend: str, scheduler: str | None, workers: int | None) -> Iterato
     if workers < 1:
         raise SweepFileError(f"workers must be a positive integer, got {workers}")
     # the statistical profiler samples every thread each 10 ms: no use here, and it competes for the GIL
-    with dask.config.set({"distributed.worker.profile.enabled": False}), \
+    with dask.config.set({"distributed.worker.profile.enabled": False,
+                          "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}), \
             LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                          # the scheduler's HTTP server (health checks) starts anyway: a free loopback port,
                          # not 8787, and no dashboard on it
