@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
-from .plotting import Table, _tabular, final_returns, up_to, window_mean
+from .plotting import Table, _tabular, final_returns, trained_so_far, up_to, window_mean
 from .runs import Run
 
 BOOTSTRAP_SEED = 0
@@ -110,16 +110,21 @@ def performance_profile(scores: ArrayLike, taus: ArrayLike, *, confidence: float
     return fraction, np.asarray(ci.low), np.asarray(ci.high)
 
 
+def runs_at(runs: Sequence[Run], step: int) -> list[Run]:
+    """The runs that reached ``step``, as they stood there: an estimate at a step leaves out a run
+    still short of it (one seed at 30k would pull a 300k IQM down); ``n`` in the tables says how many."""
+    return [up_to(run, step) for run in runs if trained_so_far(run)[0] >= step]
+
+
 def _cut(runs: Sequence[Run], step: int | None) -> list[Run]:
-    """The runs as they stood at ``step`` (None: as they are), those without an evaluation left out."""
-    cut = [up_to(run, step) if step is not None else run for run in runs]
-    return [run for run in cut if len(run.evaluations["step"])]
+    """``runs_at`` (None: the runs as they are), those without an evaluation left out."""
+    return [run for run in (runs_at(runs, step) if step is not None else runs) if len(run.evaluations["step"])]
 
 
 def run_scores(runs: Sequence[Run], step: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(final eval, last three) per run as it stood at ``step`` (None: its end): the last
-    deterministic evaluation, and the mean of the last three (``plotting.window_mean``), which
-    one lucky or unlucky evaluation moves less. Runs without an evaluation by then are left out."""
+    """(final eval, last three) per run that reached ``step``, as it stood there (None: every run at
+    its end): the last deterministic evaluation, and the mean of the last three
+    (``plotting.window_mean``), which one lucky or unlucky evaluation moves less."""
     cut = _cut(runs, step)
     return final_returns(cut), np.array([window_mean(run, int(run.evaluations["step"][-1])) for run in cut])
 
@@ -135,8 +140,8 @@ def _interval(point: float, low: float, high: float, digits: int = 1) -> str:
 
 
 def interval_table(groups: Mapping[str, Sequence[Run]], step: int | None = None) -> Table:
-    """Per group of runs at ``step`` (None: each run's end): runs, and IQM and mean with their
-    95% percentile bootstrap intervals, of the final evaluation and of the last-three score."""
+    """Per group of the runs that reached ``step`` (None: every run at its end): how many, and IQM and
+    mean with their 95% percentile bootstrap intervals, of the final evaluation and the last-three score."""
     header = ["runs", "last eval step", "n"] + [f"{score}: {stat} [95% CI]" for score in SCORE_NAMES
                                                  for stat in ("IQM", "mean")]
     cells = []
@@ -165,13 +170,14 @@ def improvement_table(comparisons: Sequence[tuple[str, Sequence[Run], Sequence[R
     header.append("paired X - Y, last three: mean ± std (t, p)")
     cells = []
     for label, x_runs, y_runs, paired in comparisons:
-        x, y = run_scores(x_runs, step), run_scores(y_runs, step)
-        row = [label, f"{_steps(x_runs, step)} / {_steps(y_runs, step)}", f"{len(x[0])} / {len(y[0])}"]
+        x_runs, y_runs = _cut(x_runs, step), _cut(y_runs, step)
+        x, y = run_scores(x_runs), run_scores(y_runs)
+        row = [label, f"{_steps(x_runs, None)} / {_steps(y_runs, None)}", f"{len(x[0])} / {len(y[0])}"]
         row += [_interval(*probability_of_improvement(a, b), digits=2) if len(a) and len(b) else "–"
                 for a, b in zip(x, y)]
         if paired:
             if [r.train_config.seed for r in x_runs] != [r.train_config.seed for r in y_runs]:
-                raise ValueError(f"{label}: a paired comparison needs the same seeds in the same order")
+                raise ValueError(f"{label}: a paired comparison needs the same seeds (that reached the step)")
             t = paired_t(x[1], y[1])
             row.append(f"{t.mean:+.1f} ± {t.std:.1f} (t = {t.t:.2f}, p = {t.p:.2f})" if np.isfinite(t.t)
                        else f"{t.mean:+.1f} ({t.n} seed{'s' if t.n > 1 else ''}, no t)")

@@ -183,15 +183,20 @@ def _summary(args: argparse.Namespace) -> None:
         print()
         for ablation in plotting.ablations(runs, args.root / "ablations", at_step=args.at_step):
             print(f"{ablation.table()}\n")
-    # interval estimates (Agarwal et al. 2021): each group at --at-step (else at its end, each arm at its budget)
+    # interval estimates (Agarwal et al. 2021) over the runs that reached --at-step (else each group's longest
+    # run's steps): a run still short of it is left out; each arm as in its comparison above
     from . import analysis
 
+    def budget(runs: list) -> int:
+        return args.at_step or max(plotting.trained_so_far(run)[0] for run in runs)
+
     arms = plotting.ablations(groups["TD3"], args.root / "ablations", at_step=args.at_step) if "TD3" in groups else []
-    at = f"at step {args.at_step:,}" if args.at_step else "at the runs' end, each arm at its budget"
-    print(f"### Interval estimates over runs ({at})\n")
-    print(f"{analysis.interval_table({**groups, **{arm.name: arm.arm for arm in arms}}, args.at_step)}\n")
-    step = args.at_step or min(plotting.trained_so_far(run)[0] for runs in groups.values() for run in runs)
-    cut = {name: [plotting.up_to(run, step) for run in runs] for name, runs in groups.items()}  # one budget
+    at = f"at step {args.at_step:,}" if args.at_step else "each at its longest run's steps, each arm at its budget"
+    print(f"### Interval estimates over runs ({at}; runs short of it left out)\n")
+    shown = {name: analysis.runs_at(runs, budget(runs)) for name, runs in groups.items()}
+    print(f"{analysis.interval_table({**shown, **{arm.name: arm.arm for arm in arms}})}\n")
+    step = min(budget(runs) for runs in groups.values())
+    cut = {name: analysis.runs_at(runs, step) for name, runs in groups.items()}  # one budget for both
     comparisons = [("TD3 over DDPG", cut["TD3"], cut["DDPG"], False)] if len(cut) == 2 else []
     comparisons += [(f"{arm.name} over TD3", arm.arm, arm.reference, True) for arm in arms]
     if comparisons:
@@ -204,10 +209,13 @@ def _summary(args: argparse.Namespace) -> None:
     plotting.compare_algorithms(groups).savefig(figure, dpi=110)
     print(f"figure: {figure}")
     profile = figure.with_name(f"{figure.stem}_profile{figure.suffix}")
-    finals = {name: analysis.run_scores(runs)[0] for name, runs in cut.items()}
-    plotting.plot_performance_profile(finals, score=f"final evaluation return at step {step:,}").figure.savefig(
-        profile, dpi=110)
-    print(f"performance profile: {profile}")
+    finals = {name: analysis.run_scores(runs)[0] for name, runs in cut.items() if runs}
+    if finals:
+        plotting.plot_performance_profile(finals, score=f"final evaluation return at step {step:,}").figure.savefig(
+            profile, dpi=110)
+        print(f"performance profile: {profile}")
+    else:
+        print(f"performance profile: none, no run reached step {step:,}")
 
 
 def _report(args: argparse.Namespace) -> None:

@@ -139,9 +139,13 @@ def row(markdown: str, name: str) -> list[str]:
 def test_run_scores_and_interval_table_on_the_committed_runs() -> None:
     runs = plotting.load_runs(RESULTS / "td3")
     final, last_three = analysis.run_scores(runs, 300_000)
-    hand = [ev for ev in (evaluations_up_to(run.run_dir, 300_000) for run in runs) if ev]
+    hand = [evaluations_up_to(run.run_dir, 300_000) for run in runs if reached(run.run_dir, 300_000)]
     assert np.allclose(final, [ev[-1] for ev in hand]) and np.allclose(last_three, [np.mean(ev[-3:]) for ev in hand])
-    assert not np.allclose(final, analysis.run_scores(runs)[0])  # the runs go on to 400k: the cut matters
+    done = [run for run in runs if reached(run.run_dir, 400_000)]
+    assert not np.allclose(final[:len(done)], analysis.run_scores(done)[0])  # they go on to 400k: the cut matters
+    short = plotting.up_to(runs[0], 100_000)  # a run still short of 300k is left out there, counted at 100k
+    assert len(analysis.run_scores([*runs, short], 300_000)[0]) == len(hand)
+    assert analysis.run_scores([*runs, short], 100_000)[0][-1] == evaluations_up_to(runs[0].run_dir, 100_000)[-1]
     table = analysis.interval_table({"TD3": runs}, step=300_000)
     low, high = analysis.bootstrap_ci(final)
     cells = row(table, "TD3")
@@ -158,13 +162,14 @@ def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(t
     before = sorted(p.name for p in RESULTS.iterdir())
     assert main(["summary", str(RESULTS), "--at-step", "300000", "--figure", str(tmp_path / "f.png")]) == 0
     out = capsys.readouterr().out
-    head, new = out.split("### Interval estimates over runs (at step 300,000)\n")
+    head, new = out.split("### Interval estimates over runs (at step 300,000; runs short of it left out)\n")
     assert "### TD3 (" in head and "Ablation td3-online" in head  # the per-seed tables are still there, first
     scores = {}  # from the CSVs: final and last-three score at 300k of every seed folder with an evaluation by then
     for name, folder in (("TD3", RESULTS / "td3"), ("DDPG", RESULTS / "ddpg"), ("online", RESULTS / "ablations" /
                                                                                  "td3-online")):
         evaluations = {p.name: evaluations_up_to(p, 300_000) for p in sorted(folder.glob("seed*"))}
-        scores[name] = {seed: (ev[-1], np.mean(ev[-3:])) for seed, ev in evaluations.items() if ev}
+        scores[name] = {seed: (ev[-1], np.mean(ev[-3:])) for seed, ev in evaluations.items()
+                        if reached(folder / seed, 300_000)}  # a run still short of 300k is left out
     for name in ("TD3", "DDPG"):
         finals = np.array([final for final, _ in scores[name].values()])
         assert row(new, name)[2] == str(len(finals)) and row(new, name)[3].startswith(f"{hand_iqm(finals):.1f} [")
@@ -172,8 +177,7 @@ def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(t
                    for a, _ in scores["TD3"].values() for b, _ in scores["DDPG"].values()])
     assert row(new, "TD3 over DDPG")[3].startswith(f"{poi:.2f} [")
     # the arm against the reference runs of the same seeds, those of both that reached 300k (an evaluation there)
-    paired = [seed for seed in scores["online"] if seed in scores["TD3"] and all(
-        reached(folder / seed, 300_000) for folder in (RESULTS / "td3", RESULTS / "ablations" / "td3-online"))]
+    paired = [seed for seed in scores["online"] if seed in scores["TD3"]]
     d = np.array([scores["online"][s][1] - scores["TD3"][s][1] for s in paired])
     t = d.mean() / (d.std(ddof=1) / np.sqrt(len(d)))
     online = row(new, "td3-online over TD3")
