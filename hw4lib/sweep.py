@@ -50,7 +50,7 @@ from . import runs
 from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, agent_config_for
 from .errors import UserFacingError
 
-BACKENDS = ("local", "dask")
+SWEEP_BACKENDS = ("local", "dask")
 GRID_PREFIX = "sweep-"           # <arm folder>/sweep-<file stem>.toml: the grid, kept with its results
 CONNECT_TIMEOUT_S = 10           # an address where no scheduler answers is reported after this long
 POLL_S = 2.0                     # how often the driver reads the run folders
@@ -284,8 +284,8 @@ def connect(backend: str, scheduler: str | None, workers: int | None) -> Iterato
     import dask
     from distributed import Client, LocalCluster
 
-    if backend not in BACKENDS:
-        raise SweepFileError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend not in SWEEP_BACKENDS:
+        raise SweepFileError(f"backend must be one of {', '.join(SWEEP_BACKENDS)}, got {backend!r}")
     if backend == "dask":
         if scheduler is None:
             raise SweepFileError("--backend dask needs --scheduler ADDRESS (e.g. tcp://10.0.0.5:8786)")
