@@ -17,7 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from .config import AGENT_CONFIGS, DEVICES, DDPGConfig, TD3Config, TrainConfig, field_help
-from .errors import UserFacingError
+from .errors import UsageError, UserFacingError
 
 EXIT_USAGE = 2
 FLAG_ALIASES = {"env_id": ("--env",)}
@@ -113,6 +113,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", type=Path)
     p.add_argument("--total-steps", type=int, default=None,
                    help="extend the run to this many env steps (identical to a run started with this budget)")
+    p.add_argument("--flush-denormals", type=_boolean, default=None, metavar="{true,false}",
+                   help="switch subnormal flushing for the rest of an unfinished run (default: the run's own)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     p = sub.add_parser("evaluate", help="deterministic returns of a trained run",
@@ -172,9 +174,9 @@ def _summary(args: argparse.Namespace) -> None:
     groups = {name.upper(): plotting.load_runs(args.root / name) for name in ("ddpg", "td3")}
     groups = {name: runs for name, runs in groups.items() if runs}
     if not groups:
-        raise ValueError(f"no run folders under {args.root / 'ddpg'} or {args.root / 'td3'}")
+        raise UsageError(f"no run folders under {args.root / 'ddpg'} or {args.root / 'td3'}")
     if args.at_step is not None and args.at_step <= 0:
-        raise ValueError(f"--at-step must be a positive number of env steps, got {args.at_step}")
+        raise UsageError(f"--at-step must be a positive number of env steps, got {args.at_step}")
     for name, runs in groups.items():
         at = "" if args.at_step is None else f", at step {args.at_step:,}"
         print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''}{at})\n")
@@ -239,17 +241,17 @@ def _train(args: argparse.Namespace) -> None:
     agent_overrides = _overrides(args, cls)
     td3_only = sorted(set(_overrides(args, TD3Config)) - set(agent_overrides))
     if td3_only:
-        raise ValueError(f"--{td3_only[0].replace('_', '-')} is a TD3 setting; it does not apply to --algo {args.algo}")
+        raise UsageError(f"--{td3_only[0].replace('_', '-')} is a TD3 setting; it does not apply to --algo {args.algo}")
     agent_config: DDPGConfig = cls(**agent_overrides)
     train_config = TrainConfig(**_overrides(args, TrainConfig))
     env_name = train_config.env_id.replace(":", "_").replace("/", "_")
     if args.seeds is not None:
         if args.seed is not None:
-            raise ValueError("give either --seed or --seeds, not both")
+            raise UsageError("give either --seed or --seeds, not both")
         _train_seeds(args, agent_config, train_config, args.run_dir or Path("runs") / f"{args.algo}-{env_name}")
         return
     if args.resume:
-        raise ValueError("--resume goes with --seeds; for one run use: python -m hw4lib resume RUN_DIR")
+        raise UsageError("--resume goes with --seeds; for one run use: python -m hw4lib resume RUN_DIR")
     run_dir = args.run_dir or Path("runs") / f"{args.algo}-{env_name}-seed{train_config.seed}"
     run = train(agent_config, train_config, run_dir, overwrite=args.overwrite, progress=not args.no_progress)
     _print_summary(run)
@@ -261,7 +263,7 @@ def _train_seeds(args: argparse.Namespace, agent_config: DDPGConfig, train_confi
 
     grid = sweep.one_arm(agent_config, train_config, args.seeds, root)
     if args.workers < 1:
-        raise ValueError(f"--workers must be a positive integer, got {args.workers}")
+        raise UsageError(f"--workers must be a positive integer, got {args.workers}")
     if not args.resume:  # a folder holding a run is refused (or, with --overwrite, emptied) before anything starts
         for job in grid.jobs():
             if job.run_dir.is_dir() and any(job.run_dir.iterdir()):
@@ -333,7 +335,7 @@ def _evaluate(args: argparse.Namespace) -> None:
     from .training import evaluate, evaluation_seeds
 
     if args.episodes <= 0:
-        raise ValueError(f"--episodes must be a positive integer, got {args.episodes}")
+        raise UsageError(f"--episodes must be a positive integer, got {args.episodes}")
     cfg = _replay_settings(args.run_dir)
     agent = load_agent(args.run_dir)
     if args.seed is None:
@@ -352,7 +354,7 @@ def _evaluate(args: argparse.Namespace) -> None:
 def _render(args: argparse.Namespace) -> None:
     for name in ("episodes", "width", "height", "fps"):
         if getattr(args, name) <= 0:
-            raise ValueError(f"--{name} must be a positive integer, got {getattr(args, name)}")
+            raise UsageError(f"--{name} must be a positive integer, got {getattr(args, name)}")
     _replay_settings(args.run_dir)
     from .render import render_run  # chooses the GL backend before MuJoCo is imported
 
@@ -365,7 +367,8 @@ def _render(args: argparse.Namespace) -> None:
 def _resume(args: argparse.Namespace) -> None:
     from .training import resume
 
-    _print_summary(resume(args.run_dir, total_steps=args.total_steps, progress=not args.no_progress))
+    _print_summary(resume(args.run_dir, total_steps=args.total_steps, flush_denormals=args.flush_denormals,
+                          progress=not args.no_progress))
 
 
 COMMANDS = {"train": _train, "sweep": _sweep, "resume": _resume, "evaluate": _evaluate, "render": _render,
@@ -376,8 +379,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         COMMANDS[args.command](args)
-    except ValueError as exc:  # bad input (a bad run folder too: RunFolderError is one): one line, nothing written
-        print(f"error: {exc}", file=sys.stderr)
+    except UsageError as exc:  # bad input (a bad run folder too: RunFolderError is one): one line, nothing written
+        print(f"error: {exc}", file=sys.stderr)  # any other ValueError is a bug and keeps its traceback
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130

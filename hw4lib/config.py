@@ -17,6 +17,8 @@ import math
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any, Literal
 
+from .errors import UsageError
+
 BEHAVIOR_ACTORS = ("target", "online")
 UPDATE_DTYPES = ("float32", "bfloat16")
 DEVICES = ("cpu", "cuda", "auto")
@@ -31,7 +33,7 @@ def _field(default: Any, help: str) -> Any:
 
 def _check(ok: bool, message: str) -> None:
     if not ok:
-        raise ValueError(message)
+        raise UsageError(message)
 
 
 def _positive_int(name: str, value: Any) -> None:
@@ -152,7 +154,7 @@ AGENT_CONFIGS: dict[str, type[DDPGConfig]] = {"ddpg": DDPGConfig, "td3": TD3Conf
 def agent_config_for(algo: str, **overrides: Any) -> DDPGConfig:
     """The config class of ``algo`` ('ddpg' or 'td3') built with ``overrides``."""
     if algo not in AGENT_CONFIGS:
-        raise ValueError(f"unknown algorithm {algo!r}; choose one of {', '.join(AGENT_CONFIGS)}")
+        raise UsageError(f"unknown algorithm {algo!r}; choose one of {', '.join(AGENT_CONFIGS)}")
     return AGENT_CONFIGS[algo](**overrides)
 
 
@@ -172,7 +174,7 @@ def from_dict(cls: type, data: dict[str, Any]) -> Any:
     names = {f.name for f in fields(cls)}
     unknown = set(data) - names
     if unknown:
-        raise ValueError(f"unknown {cls.__name__} fields: {', '.join(sorted(unknown))}")
+        raise UsageError(f"unknown {cls.__name__} fields: {', '.join(sorted(unknown))}")
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 

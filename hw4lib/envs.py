@@ -12,6 +12,8 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from .errors import UsageError
+
 
 @dataclass(frozen=True)
 class EnvSpec:
@@ -27,25 +29,25 @@ class EnvSpec:
 def make_env(env_id: str) -> gym.Env:
     """``gymnasium.make`` with checks that the env suits DDPG/TD3.
 
-    Raises ``ValueError`` with a one-line message for an unknown id, a discrete
+    Raises ``UsageError`` with a one-line message for an unknown id, a discrete
     or unbounded action space, or a non-vector observation.
     """
     try:
         env = gym.make(env_id)
     except (gym.error.Error, ModuleNotFoundError, ImportError, AttributeError, ValueError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise ValueError(f"cannot make env {env_id!r}: {reason}") from None
+        raise UsageError(f"cannot make env {env_id!r}: {reason}") from None
     space = env.action_space
     if not isinstance(space, gym.spaces.Box):
         env.close()
-        raise ValueError(f"env {env_id!r} has a {type(space).__name__} action space; "
+        raise UsageError(f"env {env_id!r} has a {type(space).__name__} action space; "
                          "DDPG and TD3 need a continuous Box")
     if not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high))):
         env.close()
-        raise ValueError(f"env {env_id!r} has an unbounded action space; DDPG and TD3 need finite bounds")
+        raise UsageError(f"env {env_id!r} has an unbounded action space; DDPG and TD3 need finite bounds")
     if not isinstance(env.observation_space, gym.spaces.Box) or len(env.observation_space.shape) != 1:
         env.close()
-        raise ValueError(f"env {env_id!r} needs a flat Box observation space, got {env.observation_space}")
+        raise UsageError(f"env {env_id!r} needs a flat Box observation space, got {env.observation_space}")
     return env
 
 

@@ -1,6 +1,12 @@
-"""The one base class of the failures a user can act on from the message alone."""
+"""The two base classes of the failures a user can act on from the message alone."""
 
 from __future__ import annotations
+
+
+class UsageError(ValueError):
+    """Bad input: a flag, a config value, a sweep file, a run folder that cannot be used as asked. The CLI
+    prints the message and exits 2, with nothing written; every other ``ValueError`` is a bug and keeps its
+    traceback. A ``ValueError`` still, so ``except ValueError`` around library calls keeps working."""
 
 
 class UserFacingError(RuntimeError):

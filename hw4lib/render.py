@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import UserFacingError
+from .errors import UsageError, UserFacingError
 
 __all__ = [
     "BACKENDS",
@@ -133,7 +133,7 @@ def probe_backend(name: str, *, timeout: float = 120.0) -> str | None:
     cached for the life of this process.
     """
     if name not in BACKENDS:
-        raise ValueError(f"unknown backend {name!r}; expected one of {BACKENDS}")
+        raise UsageError(f"unknown backend {name!r}; expected one of {BACKENDS}")
     if name not in _PROBED:
         env = dict(os.environ, MUJOCO_GL=name, PYOPENGL_PLATFORM=name)
         try:
@@ -288,7 +288,7 @@ class OffscreenRenderer:
         model, data = getattr(base, "model", None), getattr(base, "data", None)
         if not isinstance(model, mujoco.MjModel) or not isinstance(data, mujoco.MjData):
             name = env.spec.id if getattr(env, "spec", None) else type(base).__name__
-            raise ValueError(f"{name} is not a MuJoCo env; only MuJoCo envs can be rendered here")
+            raise UsageError(f"{name} is not a MuJoCo env; only MuJoCo envs can be rendered here")
         self._data = data
 
         # The offscreen buffer must hold the frame; the model's default is 640x480.
@@ -630,7 +630,7 @@ def render_policy(
     backend.
     """
     if episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {episodes}")
+        raise UsageError(f"episodes must be at least 1, got {episodes}")
     out = Path(out)
     results = []
     for i in range(episodes):

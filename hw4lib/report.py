@@ -21,7 +21,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import UserFacingError
+from .errors import UsageError, UserFacingError
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ("01_monotonic_improvement.ipynb", "02_ddpg_hopper.ipynb", "03_td3_hopper.ipynb")
@@ -48,27 +48,27 @@ def placeholder(what: str) -> str:
 
 
 def read_settings(path: str | Path) -> StudentSettings:
-    """Parse ``report.toml``; a malformed file or field is a one-line ``ValueError`` naming it."""
+    """Parse ``report.toml``; a malformed file or field is a one-line ``UsageError`` naming it."""
     path = Path(path)
     if not path.exists():
         return StudentSettings()
     try:
         data = tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not valid TOML ({exc})") from None
+        raise UsageError(f"{path}: not valid TOML ({exc})") from None
     allowed = {"student": {"name", "title", "course"}, "collaboration": set(SUBPROBLEMS),
                "llm": {"use"}, "survey": {"answer"}}
     for section, values in data.items():
         if section not in allowed:
-            raise ValueError(f"{path}: unknown section [{section}]; allowed: {', '.join(allowed)}")
+            raise UsageError(f"{path}: unknown section [{section}]; allowed: {', '.join(allowed)}")
         if not isinstance(values, dict):
-            raise ValueError(f"{path}: {section} must be a [{section}] table")
+            raise UsageError(f"{path}: {section} must be a [{section}] table")
         for key, value in values.items():
             if key not in allowed[section]:
                 names = ", ".join(sorted(allowed[section]))
-                raise ValueError(f"{path}: unknown field {section}.{key}; allowed: {names}")
+                raise UsageError(f"{path}: unknown field {section}.{key}; allowed: {names}")
             if not isinstance(value, str):
-                raise ValueError(f"{path}: {section}.{key} must be text in quotes, got {value!r}")
+                raise UsageError(f"{path}: {section}.{key} must be text in quotes, got {value!r}")
     student = data.get("student", {})
     defaults = StudentSettings()
     return StudentSettings(name=student.get("name", "").strip(), title=student.get("title", defaults.title).strip(),

@@ -32,6 +32,7 @@ import torch
 
 from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, from_dict, to_dict
 from .envs import EnvSpec
+from .errors import UsageError
 
 CONFIG, METADATA, EPISODES, EVALUATIONS = "config.json", "metadata.json", "episodes.csv", "evaluations.csv"
 CHECKPOINT, PREVIOUS_CHECKPOINT, FINAL = "checkpoint.pt", "checkpoint.prev.pt", "final.pt"
@@ -41,7 +42,7 @@ EVALUATION_COLUMNS = ("step", "mean_return", "std_return", "returns", "wall_time
 FORMAT_VERSION = 1
 
 
-class RunFolderError(ValueError):
+class RunFolderError(UsageError):
     """A run folder that is missing, foreign, incomplete or corrupted."""
 
 

@@ -48,7 +48,7 @@ import numpy as np
 
 from . import runs
 from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, agent_config_for
-from .errors import UserFacingError
+from .errors import UsageError, UserFacingError
 
 SWEEP_BACKENDS = ("local", "dask")
 GRID_PREFIX = "sweep-"           # <arm folder>/sweep-<file stem>.toml: the grid, kept with its results
@@ -59,7 +59,7 @@ _ARM_KEYS = {"algo", "folder", "overrides"}
 _SET_AT_TOP = {"env_id": "env", "total_steps": "total_steps", "seed": "seeds"}
 
 
-class SweepFileError(ValueError):
+class SweepFileError(UsageError):
     """A sweep that cannot start: a bad sweep file, settings that clash with a run, no scheduler."""
 
 
@@ -195,7 +195,7 @@ def _no_unknown(table: dict, known: set[str], where: str, bad, what: str = "a kn
 def one_arm(agent_config: DDPGConfig, train_config: TrainConfig, seeds: Sequence[int], root: str | Path) -> Sweep:
     """``train --seeds``: one arm, its runs in ``root/seed<S>`` as always."""
     if not seeds or len(set(seeds)) != len(seeds):
-        raise ValueError(f"seeds must be distinct and at least one, got {list(seeds)}")
+        raise SweepFileError(f"seeds must be distinct and at least one, got {list(seeds)}")
     arm = Arm(agent_config.algo, agent_config, Path(root).resolve(), {})
     return Sweep("train", train_config, tuple(seeds), (arm,))
 

@@ -12,9 +12,11 @@ import io
 import math
 import os
 import platform
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -30,7 +32,7 @@ from .agents import DDPG, make_agent
 from .buffer import ReplayBuffer
 from .config import DDPGConfig, TrainConfig, differences
 from .envs import env_spec, make_env
-from .errors import UserFacingError
+from .errors import UsageError, UserFacingError
 
 
 # True: a tqdm bar; False: silent; a callable: called as report(step, status_text) every 100 steps
@@ -39,6 +41,36 @@ Progress = Union[bool, Callable[[int, str], None]]
 
 class NumericalError(UserFacingError):
     """A non-finite loss, Q value or parameter; training stops, the last good checkpoint stays."""
+
+
+class TrainingStopped(KeyboardInterrupt):
+    """Ctrl-C stopped training at the end of an episode, after writing a checkpoint that ``resume`` continues
+    from exactly. A ``KeyboardInterrupt`` still, so callers that stop on Ctrl-C stop on it too."""
+
+
+class _StopAtEpisodeEnd:
+    """SIGINT while training: the first asks the loop to stop at the end of the current episode with a
+    checkpoint, the second stops at once (``KeyboardInterrupt``). Only in the main thread and only over
+    Python's default handler: a sweep's worker threads, or a process started with SIGINT ignored, keep theirs."""
+
+    def __init__(self) -> None:
+        self.asked = False
+        self.previous = None
+
+    def __enter__(self) -> "_StopAtEpisodeEnd":
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
+            self.previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.asked:
+            raise KeyboardInterrupt
+        self.asked = True  # the loop says so: printing here could land inside a write to stderr
+
+    def __exit__(self, *exc: object) -> None:
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
 
 
 @dataclass
@@ -68,9 +100,33 @@ def resolve_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device 'cuda' was asked for, but torch sees no CUDA device on this machine "
+        raise UsageError("device 'cuda' was asked for, but torch sees no CUDA device on this machine "
                          f"({socket.gethostname()}); use --device cpu or auto")
     return torch.device(name)
+
+
+def _cpu_flags() -> set[str] | None:
+    """The CPU's feature flags from /proc/cpuinfo; None where it cannot be read (not Linux)."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith(("flags", "Features")):  # x86, ARM
+            return set(line.partition(":")[2].split())
+    return None
+
+
+def bf16_warning(agent_config: DDPGConfig, device: torch.device) -> str | None:
+    """One warning line when bfloat16 updates were chosen on a CPU without bfloat16 matrix units, else None."""
+    if agent_config.update_dtype != "bfloat16" or device.type != "cpu":
+        return None
+    flags = _cpu_flags()
+    if flags is None or flags & {"amx_bf16", "avx512_bf16"}:
+        return None
+    return ("warning: update_dtype=bfloat16 on a CPU without bfloat16 matrix units (no amx_bf16 or avx512_bf16 in "
+            "/proc/cpuinfo): the update is likely about 4x slower than float32 here (on such a Xeon a bfloat16 "
+            "matrix product ran at 16 GFLOP/s against 70 in float32)")
 
 
 def _device_record(device: torch.device) -> str:
@@ -200,7 +256,7 @@ def check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: T
     for old, new in ((runs.read_agent_config(run_dir), agent_config), (old_train, train_config)):
         if old != new:
             diff = [f"{k}={a!r} (asked {b!r})" for k, (a, b) in differences(old, new).items()]
-            raise ValueError(f"{run_dir} was trained with other settings: {', '.join(diff) or type(old).__name__}")
+            raise UsageError(f"{run_dir} was trained with other settings: {', '.join(diff) or type(old).__name__}")
 
 
 def _checked_spec(train_config: TrainConfig):
@@ -240,7 +296,7 @@ def _continue(run_dir: Path, total_steps: int | None, flush_denormals: bool | No
     new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
                   flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
     if new.total_steps < cfg.total_steps:
-        raise ValueError(f"{run_dir} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
+        raise UsageError(f"{run_dir} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
                          f"(asked for {new.total_steps})")
     if (run_dir / runs.FINAL).exists() and new.total_steps == cfg.total_steps:
         return runs.load_run(run_dir)  # finished: nothing is read but its records, nothing is written
@@ -260,7 +316,9 @@ def _continue(run_dir: Path, total_steps: int | None, flush_denormals: bool | No
         _check_device(run_dir, resolve_device(cfg.device))  # before anything is rewritten
     if new.total_steps != cfg.total_steps or (new != cfg and not finished):
         _record_extension(run_dir, new, checkpoint)
-    # no checkpoint: stopped before its first one, nothing to keep, start over
+    if checkpoint is None:  # nothing to keep: say so, a user who typed `resume` expects to go on
+        why = "no checkpoint at an episode end" if runs.has_checkpoint(run_dir) else "stopped before its first one"
+        print(f"{run_dir}: no checkpoint to continue from ({why}); starting over from step 0", file=sys.stderr)
     return _run_loop(run_dir, resume_from=checkpoint, progress=progress, worker=worker)
 
 
@@ -289,6 +347,8 @@ def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress, worke
     from_step = resume_from["state"]["step"] if resume_from is not None else 0
     if from_step < cfg.total_steps:
         _record_where(run_dir, device, from_step, worker)
+    if from_step < cfg.total_steps and (warning := bf16_warning(agent_config, device)):
+        print(warning, file=sys.stderr)
     previous_threads = torch.get_num_threads()
     use_numerics(cfg)
     env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
@@ -351,9 +411,12 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress, devi
     report = progress if callable(progress) else None
     bar = tqdm(total=cfg.total_steps, initial=state.step, disable=not progress or report is not None, unit="step",
                dynamic_ncols=True, desc=f"{agent_config.algo} seed {cfg.seed}", mininterval=0.5, smoothing=0.05)
+    saved_at = state.step if resume_from is not None else None  # where a resume would continue from
+    stop, stopped, told = _StopAtEpisodeEnd(), False, False
 
     def checkpoint(status: str) -> None:
-        nonlocal started
+        nonlocal started, saved_at
+        saved_at = state.step
         _check_parameters(agent, state.step)  # never save a checkpoint that cannot be resumed
         state.wall_time, started = wall(), time.perf_counter()  # wall time now counts from here
         _write_records(run_dir, state)
@@ -365,61 +428,76 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress, devi
                         steps_per_second=round(state.step / max(state.wall_time, 1e-9), 1))
         runs.write_json(run_dir / runs.METADATA, metadata)
 
-    try:
-        while state.step < cfg.total_steps:
-            if state.step < agent_config.learning_starts:
-                unit_action = warmup_rng.uniform(-1.0, 1.0, spec.act_dim).astype(np.float32)
-            else:
-                unit_action = agent.act_unit(obs, explore=True)
-            next_obs, reward, terminated, truncated, _ = env.step(agent.scaler.to_env(unit_action))
-            # s'_t is the real next observation even on truncation; only `terminated` stops bootstrapping
-            buffer.add(obs, unit_action, reward, next_obs, terminated)
-            state.step += 1
-            episode_return += float(reward)
-            episode_length += 1
-
-            if state.step > agent_config.learning_starts:
-                info = agent.update(buffer.sample(agent_config.batch_size))
-                if not (math.isfinite(info["critic_loss"]) and math.isfinite(info["q"])):
-                    raise NumericalError(f"non-finite critic loss or Q value at step {state.step} "
-                                         f"(critic_loss={info['critic_loss']}, q={info['q']}); "
-                                         f"the last good checkpoint is kept in {run_dir}")
-
-            if state.step % cfg.eval_every == 0 or state.step == cfg.total_steps:
-                returns = evaluate(agent, eval_env, seeds)
-                last_eval = float(returns.mean())
-                row = (state.step, last_eval, float(returns.std()), ";".join(f"{r:.3f}" for r in returns),
-                       round(wall(), 3))
-                state.evaluations.append(row)
-                runs.append_csv_row(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, row)
-
-            if terminated or truncated:
-                state.episode += 1
-                last_return = episode_return
-                row = (state.episode, state.step, round(episode_return, 6), episode_length, round(wall(), 3))
-                state.episodes.append(row)
-                runs.append_csv_row(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, row)
-                if state.step - state.last_checkpoint >= cfg.checkpoint_every and state.step < cfg.total_steps:
-                    state.last_checkpoint = state.step
-                    checkpoint("running")
-                obs, _ = env.reset()
-                episode_return, episode_length = 0.0, 0
-            else:
-                obs = next_obs
-
-            if state.step % 100 == 0 or state.step == cfg.total_steps:
-                status = f"episode {state.episode} return {last_return:.0f} eval {last_eval:.0f}"
-                if report is not None:
-                    report(state.step, status)
+    with stop:  # the handler is back to the caller's however the loop ends
+        try:
+            while state.step < cfg.total_steps:
+                if stop.asked and not told:
+                    told = True
+                    tqdm.write(f"Ctrl-C at step {state.step}: finishing episode {state.episode + 1}, then a checkpoint "
+                               f"and stop (Ctrl-C again stops at once)", file=sys.stderr)
+                if state.step < agent_config.learning_starts:
+                    unit_action = warmup_rng.uniform(-1.0, 1.0, spec.act_dim).astype(np.float32)
                 else:
-                    bar.update(state.step - bar.n)
-                    bar.set_postfix_str(status, refresh=False)
-    except KeyboardInterrupt:
-        bar.close()
-        print(f"\ninterrupted at step {state.step}; continue with: python -m hw4lib resume {run_dir}",
-              file=sys.stderr)
-        raise
+                    unit_action = agent.act_unit(obs, explore=True)
+                next_obs, reward, terminated, truncated, _ = env.step(agent.scaler.to_env(unit_action))
+                # s'_t is the real next observation even on truncation; only `terminated` stops bootstrapping
+                buffer.add(obs, unit_action, reward, next_obs, terminated)
+                state.step += 1
+                episode_return += float(reward)
+                episode_length += 1
+
+                if state.step > agent_config.learning_starts:
+                    info = agent.update(buffer.sample(agent_config.batch_size))
+                    _check_update(agent, info, state.step, run_dir)
+
+                if state.step % cfg.eval_every == 0 or state.step == cfg.total_steps:
+                    returns = evaluate(agent, eval_env, seeds)
+                    last_eval = float(returns.mean())
+                    row = (state.step, last_eval, float(returns.std()), ";".join(f"{r:.3f}" for r in returns),
+                           round(wall(), 3))
+                    state.evaluations.append(row)
+                    runs.append_csv_row(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, row)
+
+                if terminated or truncated:
+                    state.episode += 1
+                    last_return = episode_return
+                    row = (state.episode, state.step, round(episode_return, 6), episode_length, round(wall(), 3))
+                    state.episodes.append(row)
+                    runs.append_csv_row(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, row)
+                    due = state.step - state.last_checkpoint >= cfg.checkpoint_every
+                    if (due or stop.asked) and state.step < cfg.total_steps:
+                        if due:  # an extra checkpoint on Ctrl-C leaves the schedule as an uninterrupted run's
+                            state.last_checkpoint = state.step
+                        checkpoint("stopped" if stop.asked else "running")
+                        if stop.asked:  # before env.reset: the checkpoint's env RNG starts the next episode on resume
+                            stopped = True
+                            break
+                    obs, _ = env.reset()
+                    episode_return, episode_length = 0.0, 0
+                else:
+                    obs = next_obs
+
+                if state.step % 100 == 0 or state.step == cfg.total_steps:
+                    status = f"episode {state.episode} return {last_return:.0f} eval {last_eval:.0f}"
+                    if report is not None:
+                        report(state.step, status)
+                    else:
+                        bar.update(state.step - bar.n)
+                        bar.set_postfix_str(status, refresh=False)
+        except KeyboardInterrupt:  # a second Ctrl-C (or one over a handler of the caller's): at once
+            bar.close()
+            if saved_at is None:
+                where = "no checkpoint yet, so 'resume' starts over from step 0"
+            else:
+                where = f"the steps since the checkpoint at step {saved_at} are lost; continue with: " \
+                        f"python -m hw4lib resume {run_dir}"
+            print(f"stopped at once at step {state.step}; {where}", file=sys.stderr)
+            raise
     bar.close()
+    if stopped:
+        print(f"stopped at step {state.step}, the end of episode {state.episode}, with a checkpoint; continue with: "
+              f"python -m hw4lib resume {run_dir}", file=sys.stderr)
+        raise TrainingStopped(f"stopped at step {state.step}")
 
     _check_parameters(agent, state.step)
     # final weights first: a kill between the two leaves an older checkpoint, whose resume rewrites them
@@ -432,6 +510,21 @@ def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress, devi
 def _write_records(run_dir: Path, state: LoopState) -> None:
     runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, state.episodes)
     runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, state.evaluations)
+
+
+def _check_update(agent: DDPG, info: dict[str, float], step: int, run_dir: Path) -> None:
+    """After every update: its losses and Q, and the parameters it just stepped, are finite. One L2 norm per
+    network (one fused pass, about 1% of a Hopper update); it overflows only for weights past ~1e19."""
+    for key, name in (("critic_loss", "critic loss"), ("q", "Q value"), ("actor_loss", "actor loss")):
+        if key in info and not math.isfinite(info[key]):  # actor_loss: only on updates that step the actor
+            raise NumericalError(f"non-finite {name} at step {step} ({key}={info[key]}); "
+                                 f"the last good checkpoint is kept in {run_dir}")
+    stepped = [("critic", agent.critic)] + ([("actor", agent.actor)] if "actor_loss" in info else [])
+    with torch.no_grad():
+        for name, module in stepped:
+            if not math.isfinite(torch.nn.utils.get_total_norm(module.parameters())):
+                raise NumericalError(f"non-finite {name} parameter at step {step}, after its update; "
+                                     f"the last good checkpoint is kept in {run_dir}")
 
 
 def _check_parameters(agent: DDPG, step: int) -> None:

@@ -6,6 +6,11 @@ KILL_POINT is where the process dies, the N-th time it gets there:
   checkpoint-write  halfway through writing checkpoint.pt's temporary file
   evaluation        at the start of an evaluation (mid-episode in the training env)
   episode-row       right after a training episode's CSV row is appended
+  sigint            SIGINT (Ctrl-C) to itself at the start of an evaluation; the run goes on to its episode end
+  sigint-twice      two SIGINTs there: the second stops at once
+
+KILL_DRIVER_CHECKPOINT_EVERY in the environment replaces the run's checkpoint_every (200). A train or resume
+stopped by Ctrl-C exits 130, as the CLI does.
 """
 
 import os
@@ -20,7 +25,8 @@ import hw4lib.training as training  # noqa: E402
 from hw4lib import TD3Config, TrainConfig  # noqa: E402
 
 AGENT = TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=150)
-TRAIN = TrainConfig(env_id="Pendulum-v1", total_steps=1400, eval_every=300, eval_episodes=1, checkpoint_every=200)
+TRAIN = TrainConfig(env_id="Pendulum-v1", total_steps=1400, eval_every=300, eval_episodes=1,
+                    checkpoint_every=int(os.environ.get("KILL_DRIVER_CHECKPOINT_EVERY", 200)))
 
 
 def die_at(point: str, n: int) -> None:
@@ -49,6 +55,16 @@ def die_at(point: str, n: int) -> None:
     elif point == "evaluation":
         real_eval = training.evaluate
         training.evaluate = lambda *a, **k: die() if hit() else real_eval(*a, **k)
+    elif point in ("sigint", "sigint-twice"):
+        real_eval = training.evaluate
+
+        def evaluate(*args, **kwargs):
+            if hit():
+                for _ in range(2 if point == "sigint-twice" else 1):
+                    os.kill(os.getpid(), signal.SIGINT)  # Python runs the handler before the next bytecode
+            return real_eval(*args, **kwargs)
+
+        training.evaluate = evaluate
     elif point == "episode-row":
         real_row = runs.append_csv_row
 
@@ -64,9 +80,13 @@ def die_at(point: str, n: int) -> None:
 
 if __name__ == "__main__":
     run_dir, mode = Path(sys.argv[1]), sys.argv[2]
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal, even if started with it ignored
     if len(sys.argv) > 3:
         die_at(sys.argv[3], int(sys.argv[4]))
-    if mode == "train":
-        training.train(AGENT, TRAIN, run_dir, progress=False)
-    else:
-        training.resume(run_dir, progress=False)
+    try:
+        if mode == "train":
+            training.train(AGENT, TRAIN, run_dir, progress=False)
+        else:
+            training.resume(run_dir, progress=False)
+    except KeyboardInterrupt:
+        sys.exit(130)

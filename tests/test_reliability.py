@@ -1,7 +1,9 @@
-"""Nothing lost: SIGKILL at any point then resume equals a run never stopped; damaged,
-foreign and malicious checkpoints are refused clearly; numerical faults stop training."""
+"""Nothing lost: SIGKILL at any point, or Ctrl-C, then resume equals a run never stopped; damaged,
+foreign and malicious checkpoints are refused clearly; a torn CSV row is never read; numerical faults
+stop training."""
 
 import csv
+import json
 import math
 import os
 import signal
@@ -10,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -19,9 +22,9 @@ from hw4lib.runs import RunFolderError, load_checkpoint
 DRIVER = Path(__file__).with_name("kill_driver.py")
 
 
-def drive(run_dir, mode, *kill):
+def drive(run_dir, mode, *kill, env=None):
     return subprocess.run([sys.executable, str(DRIVER), str(run_dir), mode, *map(str, kill)],
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
 
 
 def deterministic_rows(path):
@@ -61,7 +64,67 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, straight, point, n):
     assert out.returncode == -9, (out.returncode, out.stderr)  # really killed
     out = drive(run_dir, "resume")
     assert out.returncode == 0, out.stderr
+    if n == 1:  # nothing to continue from: resume says so in one line
+        assert out.stderr == f"{run_dir}: no checkpoint to continue from (stopped before its first one); " \
+                             "starting over from step 0\n"
     assert_same_run(straight, run_dir)
+
+
+# checkpoints every 600 steps (episodes are 200): Ctrl-C at the evaluation of step 900, mid-episode 5,
+# stops at its end, step 1000, which no periodic checkpoint (600, 1200) falls on
+SPARSE = {"KILL_DRIVER_CHECKPOINT_EVERY": "600"}
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def straight_sparse(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("straight-sparse") / "run"
+    out = drive(run_dir, "train", env=SPARSE)
+    assert out.returncode == 0, out.stderr
+    return run_dir
+
+
+def cli_resume(run_dir):
+    return subprocess.run([sys.executable, "-m", "hw4lib", "resume", str(run_dir), "--no-progress"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_ctrl_c_finishes_the_episode_checkpoints_and_resume_equals_uninterrupted(tmp_path, straight_sparse):
+    run_dir = tmp_path / "run"
+    out = drive(run_dir, "train", "sigint", 3, env=SPARSE)  # a real SIGINT at step 900
+    assert out.returncode == 130, (out.returncode, out.stderr)
+    assert out.stderr.splitlines() == [
+        "Ctrl-C at step 900: finishing episode 5, then a checkpoint and stop (Ctrl-C again stops at once)",
+        f"stopped at step 1000, the end of episode 5, with a checkpoint; continue with: python -m hw4lib resume "
+        f"{run_dir}"]
+    state = load_checkpoint(run_dir)["state"]
+    assert state["step"] == 1000 and state["last_checkpoint"] == 600  # the extra one; the schedule unmoved
+    assert len(deterministic_rows(run_dir / "episodes.csv")) == 5
+    assert json.loads((run_dir / "metadata.json").read_text())["status"] == "stopped"
+    out = cli_resume(run_dir)
+    assert out.returncode == 0 and out.stderr == "", out.stderr
+    ran_on = json.loads((run_dir / "metadata.json").read_text())["ran_on"]
+    assert [r["from_step"] for r in ran_on] == [0, 1000]  # from the episode end after the signal, not from 600
+    assert_same_run(straight_sparse, run_dir)  # and an extra checkpoint changed no later number
+
+
+@pytest.mark.parametrize("n, saved, resumed", [(3, 600, 600), (1, None, 0)], ids=["after-a-checkpoint", "before-any"])
+def test_a_second_ctrl_c_stops_at_once_and_says_what_resume_will_do(tmp_path, straight_sparse, n, saved, resumed):
+    run_dir = tmp_path / "run"
+    out = drive(run_dir, "train", "sigint-twice", n, env=SPARSE)  # at step 300 * n
+    assert out.returncode == 130, (out.returncode, out.stderr)
+    if saved is None:
+        last = f"stopped at once at step {300 * n}; no checkpoint yet, so 'resume' starts over from step 0"
+    else:
+        last = f"stopped at once at step {300 * n}; the steps since the checkpoint at step {saved} are lost; " \
+               f"continue with: python -m hw4lib resume {run_dir}"
+    assert out.stderr.splitlines()[-1] == last, out.stderr
+    out = cli_resume(run_dir)
+    assert out.returncode == 0, out.stderr
+    assert ("starting over from step 0" in out.stderr) == (saved is None)
+    ran_on = json.loads((run_dir / "metadata.json").read_text())["ran_on"]
+    assert ran_on[-1]["from_step"] == resumed
+    assert_same_run(straight_sparse, run_dir)
 
 
 def test_killed_twice_still_equal(tmp_path, straight):
@@ -132,12 +195,67 @@ def test_non_finite_loss_stops_with_step_and_keeps_checkpoint(tmp_path, monkeypa
     monkeypatch.setattr(agents.DDPG, "update", poisoned)
     from hw4lib.training import NumericalError
 
-    with pytest.raises(NumericalError, match="non-finite critic loss or Q value at step 350"):
+    with pytest.raises(NumericalError, match="non-finite critic loss at step 350 "):
         small(tmp_path / "run")
     state = load_checkpoint(tmp_path / "run")
     assert 200 <= state["state"]["step"] < 350
     monkeypatch.setattr(agents.DDPG, "update", real_update)
     resume(tmp_path / "run", progress=False)  # the kept checkpoint is good
+
+
+def _poison(what):
+    """The actor loss reported as NaN, or a NaN written into the actor's or the critic's parameters."""
+    def poison(agent, info):
+        if what == "actor loss":
+            info["actor_loss"] = math.nan
+        else:
+            with torch.no_grad():
+                next(getattr(agent, what.split()[0]).parameters()).view(-1)[0] = math.nan
+
+    return poison
+
+
+@pytest.mark.parametrize("what", ["actor loss", "actor parameter", "critic parameter"])
+def test_guard_checks_actor_loss_and_parameters_after_every_update(tmp_path, monkeypatch, what):
+    from hw4lib import agents
+    from hw4lib.training import NumericalError
+
+    real_update, calls, poison = agents.DDPG.update, [], _poison(what)
+
+    def poisoned(self, batch):
+        info = real_update(self, batch)
+        calls.append(1)
+        if len(calls) == 250:  # the 250th update, at env step 100 + 250; the critic loss stays finite
+            poison(self, info)
+        return info
+
+    monkeypatch.setattr(agents.DDPG, "update", poisoned)
+    with pytest.raises(NumericalError, match=f"non-finite {what} at step 350[ ,]"):
+        small(tmp_path / "run")
+    assert 200 <= load_checkpoint(tmp_path / "run")["state"]["step"] < 350  # the last good one stays
+
+
+def test_a_torn_last_csv_row_is_never_read(tmp_path):
+    from hw4lib.runs import load_run, read_csv
+
+    run_dir = tmp_path / "run"
+    small(run_dir, total=600)
+    whole = {name: read_csv(run_dir / name) for name in ("episodes.csv", "evaluations.csv")}
+    # what a power loss during an append can leave: half a row, no newline (a SIGKILL cannot tear a small write)
+    with open(run_dir / "episodes.csv", "a") as f:
+        f.write("4,800,-12")
+    with open(run_dir / "evaluations.csv", "a") as f:
+        f.write("1200,-150.5,0.0,-15")
+    for name, columns in whole.items():
+        torn = read_csv(run_dir / name)
+        assert torn.keys() == columns.keys()
+        for key, values in columns.items():
+            np.testing.assert_array_equal(np.asarray(torn[key], dtype=object), np.asarray(values, dtype=object))
+    run = load_run(run_dir)
+    assert run.episodes["step"].tolist() == [200, 400, 600] and run.evaluations["step"].tolist() == [600]
+    resume(run_dir, total_steps=800, progress=False)  # the checkpoint's records replace the torn files
+    assert load_run(run_dir).episodes["step"].tolist() == [200, 400, 600, 800]
+    assert all(p.read_text().endswith("\n") for p in run_dir.glob("*.csv"))
 
 
 def test_resume_of_a_finished_run_changes_nothing(tmp_path):
