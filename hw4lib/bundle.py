@@ -16,6 +16,8 @@ from pathlib import Path
 PACKAGE_DIR = Path(__file__).resolve().parent
 # build tooling and package glue stay out; everything a student wrote for the homework goes in
 EXCLUDED = {"__init__", "__main__", "bundle", "report"}
+# the submission is code a grader reads: an embedded blob (base64 data, a pickled model) is refused
+BLOB = re.compile(r"[A-Za-z0-9+/]{200,}={0,2}")
 
 HEADER = '''#!/usr/bin/env python3
 """Homework 4: all code in one file (generated from hw4lib by `make report`; do not edit).
@@ -138,6 +140,10 @@ def bundle_source(package_dir: Path = PACKAGE_DIR) -> str:
                 raise RuntimeError(f"hw4lib.{name} and hw4lib.{seen[top]} both define {top!r} at module level; "
                                    "rename one so the single-file bundle stays correct")
             seen[top] = name
+        if blob := BLOB.search(text):
+            line = text.count("\n", 0, blob.start()) + 1
+            raise RuntimeError(f"hw4lib/{name}.py line {line} holds a {len(blob.group())}-character base64-like run; "
+                               "the single-file submission must be readable code, not embedded data")
         parts.append(f"\n\n# ==== hw4lib/{name}.py {'=' * max(0, 70 - len(name))}\n")
         parts.append(_rewrite(text, name, set(order)))
     parts.append(FOOTER)

@@ -513,18 +513,21 @@ def _write_records(run_dir: Path, state: LoopState) -> None:
 
 
 def _check_update(agent: DDPG, info: dict[str, float], step: int, run_dir: Path) -> None:
-    """After every update: its losses and Q, and the parameters it just stepped, are finite. One L2 norm per
-    network (one fused pass, about 1% of a Hopper update); it overflows only for weights past ~1e19."""
+    """After every update: its losses and Q, and the parameters it just stepped, are finite. The parameters
+    in one fused norm pass and one sync (about 1.5% of a Hopper update); a sum of norms that overflows
+    (weights past ~1e19) is told apart from a real NaN or inf by the exact check that names the network."""
     for key, name in (("critic_loss", "critic loss"), ("q", "Q value"), ("actor_loss", "actor loss")):
         if key in info and not math.isfinite(info[key]):  # actor_loss: only on updates that step the actor
             raise NumericalError(f"non-finite {name} at step {step} ({key}={info[key]}); "
                                  f"the last good checkpoint is kept in {run_dir}")
     stepped = [("critic", agent.critic)] + ([("actor", agent.actor)] if "actor_loss" in info else [])
     with torch.no_grad():
-        for name, module in stepped:
-            if not math.isfinite(torch.nn.utils.get_total_norm(module.parameters())):
-                raise NumericalError(f"non-finite {name} parameter at step {step}, after its update; "
-                                     f"the last good checkpoint is kept in {run_dir}")
+        if math.isfinite(torch.stack(torch._foreach_norm([p for _, m in stepped for p in m.parameters()])).sum()):
+            return
+    for name, module in stepped:
+        if not all(torch.isfinite(p).all() for p in module.parameters()):
+            raise NumericalError(f"non-finite {name} parameter at step {step}, after its update; "
+                                 f"the last good checkpoint is kept in {run_dir}")
 
 
 def _check_parameters(agent: DDPG, step: int) -> None:

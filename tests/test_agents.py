@@ -81,29 +81,27 @@ def same(a, b):
 
 
 @pytest.mark.parametrize("config", [DDPGConfig(hidden_sizes=(8, 8)), TD3Config(hidden_sizes=(8, 8), policy_delay=1)])
-def test_gradient_isolation(config):
+def test_gradient_isolation_in_update(config):
+    """Through ``agent.update`` itself: the critic's backward reaches φ only and the actor's θ only, no target
+    gets a gradient, and φ's gradient is the critic loss's alone (the actor's backward adds nothing to it)."""
     agent = make_agent(SPEC, config, seed=1)
+    twin = make_agent(SPEC, config, seed=1)  # the same θ, φ and smoothing noise: the critic loss on its own
     b = batch()
-    actor0, critic0 = params(agent.actor), params(agent.critic)
+    arrived = []  # which network each gradient reached, in order
+    for name, module in (("critic", agent.critic), ("actor", agent.actor)):
+        for p in module.parameters():
+            p.register_hook(lambda grad, name=name: arrived.append(name))
+    actor0 = params(agent.actor)
 
-    # critic step alone leaves θ untouched and sends no gradient to θ or any target
-    loss, _ = agent.critic_loss(b)
-    agent.critic_opt.zero_grad()
+    info = agent.update(b)
+    assert "actor_loss" in info and not same(params(agent.actor), actor0)  # the actor stepped too
+    n_critic, n_actor = len(list(agent.critic.parameters())), len(list(agent.actor.parameters()))
+    assert arrived == ["critic"] * n_critic + ["actor"] * n_actor
+    assert all(p.grad is None for p in [*agent.actor_target.parameters(), *agent.critic_target.parameters()])
+    loss, _ = twin.critic_loss(b)
     loss.backward()
-    assert all(p.grad is None for p in agent.actor.parameters())
-    assert all(p.grad is None for p in agent.actor_target.parameters())
-    assert all(p.grad is None for p in agent.critic_target.parameters())
-    agent.critic_opt.step()
-    assert same(params(agent.actor), actor0) and not same(params(agent.critic), critic0)
-
-    # actor loss: gradient to θ only; φ keeps no gradient from it
-    critic1 = params(agent.critic)
-    agent.critic_opt.zero_grad(set_to_none=True)
-    loss, _ = agent.actor_loss(b)
-    loss.backward(inputs=list(agent.actor.parameters()))
-    assert all(p.grad is None for p in agent.critic.parameters())
-    agent.actor_opt.step()
-    assert same(params(agent.critic), critic1)
+    for p, alone in zip(agent.critic.parameters(), twin.critic.parameters()):
+        assert torch.equal(p.grad, alone.grad)
 
 
 @pytest.mark.parametrize("config", [DDPGConfig(hidden_sizes=(8, 8), tau=0.1), TD3Config(hidden_sizes=(8, 8), tau=0.1)])

@@ -1,10 +1,16 @@
 """The single-file submission .py: generated from hw4lib, readable, runnable without hw4lib."""
 
 import ast
+import base64
+import re
 import subprocess
 import sys
 
+import pytest
+
 from hw4lib.bundle import bundle_source, module_order, write_bundle
+
+BASE64_RUN = re.compile(r"[A-Za-z0-9+/=]{200,}")  # what an embedded blob looks like, wherever it sits
 
 HIDE_HW4LIB = ("import runpy, sys; sys.modules['hw4lib'] = None; "  # `import hw4lib` now fails
                "sys.argv = sys.argv[1:]; runpy.run_path(sys.argv[0], run_name='__main__')")
@@ -26,8 +32,20 @@ def test_bundle_has_no_package_imports_and_parses():
         if isinstance(node, ast.Import):
             assert all(not a.name.startswith("hw4lib") for a in node.names)
     assert source.count("from __future__ import annotations") == 1
-    assert "base64" not in source.split("# ==== hw4lib/")[0]  # no embedded blobs in the header
+    assert BASE64_RUN.search(source) is None  # no embedded blob anywhere: the modules' bodies, not the header
     assert max(len(line) for line in source.splitlines()) <= 120
+
+
+def test_a_module_embedding_a_blob_is_refused(tmp_path):
+    package = tmp_path / "pkg"
+    package.mkdir()
+    (package / "config.py").write_text('GAMMA = 0.99\n')
+    blob = base64.b64encode(bytes(range(256)) * 2).decode()  # 684 characters, as a pickled model would be
+    (package / "weights.py").write_text(f'"""Weights."""\n\nfrom .config import GAMMA\n\nWEIGHTS = "{blob}"\n')
+    with pytest.raises(RuntimeError, match="hw4lib/weights.py line 5 holds a 684-character base64-like run"):
+        bundle_source(package)
+    (package / "weights.py").write_text(f'WEIGHTS = "{blob[:199]}"\n')  # shorter runs (hashes, ids) are fine
+    assert "WEIGHTS" in bundle_source(package)
 
 
 def test_bundle_trains_and_evaluates_with_hw4lib_hidden(tmp_path):

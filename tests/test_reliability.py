@@ -323,3 +323,17 @@ def test_killing_a_sweep_stops_its_workers(tmp_path, sig):
         except ProcessLookupError:
             pass
         proc.wait()
+
+
+def test_guard_tells_huge_finite_weights_from_non_finite_ones(tiny_td3):
+    from hw4lib.training import NumericalError, _check_update
+
+    info = {"critic_loss": 1.0, "q": 0.5, "actor_loss": -0.5}
+    with torch.no_grad():
+        next(tiny_td3.actor.parameters()).view(-1)[0] = 1e30  # finite, though its squared norm overflows
+    _check_update(tiny_td3, info, 7, Path("run"))
+    with torch.no_grad():
+        next(tiny_td3.actor.parameters()).view(-1)[1] = -math.inf
+    _check_update(tiny_td3, {"critic_loss": 1.0, "q": 0.5}, 8, Path("run"))  # the actor did not step here
+    with pytest.raises(NumericalError, match="non-finite actor parameter at step 9, after its update"):
+        _check_update(tiny_td3, info, 9, Path("run"))

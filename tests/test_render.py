@@ -42,6 +42,23 @@ def run_child(code: str, *, gl: str | None = None, env: dict | None = None, time
     )
 
 
+def unavailable(reason: str) -> None:
+    """Skip a test this machine cannot run, except under CI (``CI`` set): CI installs the GL packages
+    (`make system-deps`), so there a missing backend is a broken one and must fail, not hide in a skip."""
+    if os.environ.get("CI"):
+        pytest.fail(f"{reason} (CI is set, and CI installs the GL packages: a missing backend is a failure there)")
+    pytest.skip(reason)
+
+
+def test_a_missing_backend_skips_here_and_fails_under_ci(monkeypatch):
+    monkeypatch.delenv("CI", raising=False)
+    with pytest.raises(pytest.skip.Exception, match="egl cannot render"):
+        unavailable("egl cannot render on this machine")
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="egl cannot render.*CI is set"):
+        unavailable("egl cannot render on this machine")
+
+
 def assert_quiet(proc) -> None:
     assert "Traceback" not in proc.stderr, proc.stderr
     assert "Exception ignored" not in proc.stderr, proc.stderr  # ctypes noise at exit
@@ -99,7 +116,7 @@ print(json.dumps({"backend": backend, "length": rollout.length,
 @pytest.mark.parametrize("gl", ["egl", "osmesa", None], ids=["egl", "osmesa", "unset"])
 def test_each_backend_renders_real_frames(gl, tmp_path):
     if gl is not None and (reason := R.probe_backend(gl)) is not None:
-        pytest.skip(f"{gl} cannot render on this machine: {reason}")
+        unavailable(f"{gl} cannot render on this machine: {reason}")
     proc = run_child(RENDER_CHILD.replace("sys.argv[1]", repr(str(tmp_path))), gl=gl)
     assert proc.returncode == 0, proc.stderr
     assert_quiet(proc)
@@ -127,7 +144,7 @@ def test_each_backend_renders_real_frames(gl, tmp_path):
 
 def test_render_run_uses_the_trained_agent_deterministically(tmp_path):
     if all(R.probe_backend(b) is not None for b in R.BACKENDS):
-        pytest.skip("no GL backend on this machine")
+        unavailable("no GL backend on this machine")
     code = f"""
     import json, sys, types
     import numpy as np
