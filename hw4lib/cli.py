@@ -169,45 +169,62 @@ def _summary(args: argparse.Namespace) -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # a script, not a notebook: no display needed
-    from . import plotting
+    from . import plotting, sweep
 
-    groups = {name.upper(): plotting.load_runs(args.root / name) for name in ("ddpg", "td3")}
-    groups = {name: runs for name, runs in groups.items() if runs}
-    if not groups:
-        raise UsageError(f"no run folders under {args.root / 'ddpg'} or {args.root / 'td3'}")
     if args.at_step is not None and args.at_step <= 0:
         raise UsageError(f"--at-step must be a positive number of env steps, got {args.at_step}")
+    groups = {name.upper(): plotting.load_runs(args.root / name) for name in ("ddpg", "td3")}
+    groups = {name: runs for name, runs in groups.items() if runs}
+    if groups:
+        _summarize(args, groups, "TD3", args.root / "ablations", args.figure or args.root / "hopper.png")
+        return
+    # a sweep's own folder: its arms are paired by seed as the grid kept in them says
+    grids = sweep.kept_grids(args.root)
+    if not grids:
+        raise UsageError(f"no run folders under {args.root / 'ddpg'} or {args.root / 'td3'}, and no sweep grid "
+                         f"(sweep-*.toml) kept under {args.root}")
+    for grid in grids:
+        for reference in [arm for arm in grid.arms if sweep.reference_arm(grid, arm) is None]:
+            arms = [arm for arm in grid.arms if sweep.reference_arm(grid, arm) is reference]
+            runs = plotting.load_runs(reference.folder)
+            if runs:
+                figure = args.figure or args.root / f"{grid.name}-{reference.name}.png"
+                _summarize(args, {reference.name: runs}, reference.name, [arm.folder for arm in arms], figure)
+
+
+def _summarize(args: argparse.Namespace, groups: dict, reference: str, arm_dirs, figure: Path) -> None:
+    """Per-seed tables of each group, each arm against the ``reference`` group by seed, interval estimates."""
+    from . import analysis, plotting
+
     for name, runs in groups.items():
         at = "" if args.at_step is None else f", at step {args.at_step:,}"
         print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''}{at})\n")
         shown = runs if args.at_step is None else [plotting.up_to(run, args.at_step) for run in runs]
         print(plotting.table_markdown(plotting.results_table(shown, threshold=args.threshold)))
         print()
-        for ablation in plotting.ablations(runs, args.root / "ablations", at_step=args.at_step):
+        for ablation in plotting.ablations(runs, arm_dirs, at_step=args.at_step):
             print(f"{ablation.table()}\n")
     # interval estimates (Agarwal et al. 2021) over the runs that reached --at-step (else each group's longest
     # run's steps): a run still short of it is left out; each arm as in its comparison above
-    from . import analysis
 
     def budget(runs: list) -> int:
         return args.at_step or max(plotting.trained_so_far(run)[0] for run in runs)
 
-    arms = plotting.ablations(groups["TD3"], args.root / "ablations", at_step=args.at_step) if "TD3" in groups else []
+    arms = plotting.ablations(groups[reference], arm_dirs, at_step=args.at_step) if reference in groups else []
     at = f"at step {args.at_step:,}" if args.at_step else "each at its longest run's steps, each arm at its budget"
     print(f"### Interval estimates over runs ({at}; runs short of it left out)\n")
     shown = {name: analysis.runs_at(runs, budget(runs)) for name, runs in groups.items()}
     print(f"{analysis.interval_table({**shown, **{arm.name: arm.arm for arm in arms}})}\n")
     step = min(budget(runs) for runs in groups.values())
     cut = {name: analysis.runs_at(runs, step) for name, runs in groups.items()}  # one budget for both
-    comparisons = [("TD3 over DDPG", cut["TD3"], cut["DDPG"], False)] if len(cut) == 2 else []
-    comparisons += [(f"{arm.name} over TD3", arm.arm, arm.reference, True) for arm in arms]
+    comparisons = [("TD3 over DDPG", cut["TD3"], cut["DDPG"], False)] if {"TD3", "DDPG"} <= set(cut) else []
+    comparisons += [(f"{arm.name} over {reference}", arm.arm, arm.reference, True) for arm in arms]
     if comparisons:
         arm_step = f"at step {args.at_step:,}" if args.at_step else "at its budget"
         parts = [f"TD3 over DDPG at step {step:,}"] if len(cut) == 2 else []
-        parts += [f"each arm over the TD3 runs of its seeds, {arm_step}"] if arms else []
+        parts += [f"each arm over the {reference} runs of its seeds, {arm_step}"] if arms else []
         print(f"### Probability of improvement ({'; '.join(parts)})\n")
         print(f"{analysis.improvement_table(comparisons)}\n")
-    figure = args.figure or args.root / "hopper.png"
     plotting.compare_algorithms(groups).savefig(figure, dpi=110)
     print(f"figure: {figure}")
     profile = figure.with_name(f"{figure.stem}_profile{figure.suffix}")

@@ -739,8 +739,10 @@ class Ablation:
         return _tabular(header, cells, caption=caption)
 
 
-def ablations(reference: Sequence[Run], root: str | Path, at_step: int | None = None) -> list[Ablation]:
-    """Every arm under ``root`` (one folder of seed runs each) of the reference runs' algorithm.
+def ablations(reference: Sequence[Run], root: str | Path | Sequence[Path], at_step: int | None = None
+              ) -> list[Ablation]:
+    """Every arm under ``root`` (one folder of seed runs each; or the arm folders themselves, as a sweep
+    grid names them) of the reference runs' algorithm.
 
     Without ``at_step``, each arm is compared at the steps all its seeds have reached
     (an arm still training included). With ``at_step``, at that step, on the seeds of
@@ -754,9 +756,13 @@ def ablations(reference: Sequence[Run], root: str | Path, at_step: int | None = 
         return at_step is None or trained_so_far(run)[0] >= at_step
 
     by_seed = {run.train_config.seed: run for run in reference if reached(run)}
-    root = Path(root)
+    if isinstance(root, (str, Path)):
+        root = Path(root)
+        arm_dirs = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    else:
+        arm_dirs = [Path(p) for p in root]
     found = []
-    for arm_dir in sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []:
+    for arm_dir in arm_dirs:
         arm = [run for run in load_runs(arm_dir)
                if run.algo == reference[0].algo and run.train_config.seed in by_seed
                and len(run.evaluations["step"]) and reached(run)]

@@ -86,6 +86,16 @@ def is_locked(run_dir: Path) -> bool:
         return True
 
 
+def is_complete(run_dir: Path, total_steps: int) -> bool:
+    """Trained to ``total_steps`` and closed: its final weights and its last checkpoint both written
+    (a kill between the two leaves ``final.pt`` beside an older checkpoint, and the run unfinished)."""
+    run_dir = Path(run_dir)
+    if not (run_dir / FINAL).exists() or not (run_dir / METADATA).exists():
+        return False
+    metadata = read_json(run_dir / METADATA)
+    return metadata.get("status") == "complete" and metadata.get("step", 0) >= total_steps
+
+
 # ---- atomic writes ------------------------------------------------------
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     path = Path(path)

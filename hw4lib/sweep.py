@@ -114,14 +114,32 @@ def load_sweep(path: str | Path) -> Sweep:
     path = Path(path)
     if not path.is_file():
         raise SweepFileError(f"sweep file {path} does not exist")
-    text = path.read_text()
+    return _parse(path.read_text(), path.stem, str(path), lambda root: (path.parent / root).resolve())
+
+
+def kept_grids(root: str | Path) -> list[Sweep]:
+    """The grids kept under ``root`` (``<arm folder>/sweep-<name>.toml``), each with its arms' folders found
+    from where the copy lies, so a results folder can be moved or cloned and still be paired by seed."""
+    found: dict[tuple[str, Path], Sweep] = {}
+    for copy in sorted(Path(root).rglob(f"{GRID_PREFIX}*.toml")):
+        text, here = copy.read_text(), copy.parent.resolve()
+        for name, spec in tomllib.loads(text).get("arms", {}).items():
+            parts = Path(spec.get("folder", name)).parts
+            if here.parts[-len(parts):] == parts:  # the copy's own arm: the root is what lies above its folder
+                base = Path(*here.parts[:-len(parts)])
+                grid = _parse(text, copy.stem[len(GRID_PREFIX):], str(copy), lambda _root: base)
+                found.setdefault((grid.name, base), grid)
+    return list(found.values())
+
+
+def _parse(text: str, sweep_name: str, where: str, resolve_root) -> Sweep:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SweepFileError(f"{path} is not valid TOML: {exc}") from None
+        raise SweepFileError(f"{where} is not valid TOML: {exc}") from None
 
     def bad(message: str) -> SweepFileError:
-        return SweepFileError(f"{path}: {message}")
+        return SweepFileError(f"{where}: {message}")
 
     _no_unknown(data, _TOP_KEYS, "", bad)
     for key in ("env", "total_steps", "seeds", "root", "arms"):
@@ -151,7 +169,7 @@ def load_sweep(path: str | Path) -> Sweep:
     arms_table = data["arms"]
     if not isinstance(arms_table, dict) or not arms_table:
         raise bad("[arms] must name at least one arm, e.g. [arms.td3] with algo = \"td3\"")
-    root = (path.parent / data["root"]).resolve()
+    root = resolve_root(data["root"])
     arms = []
     for name, spec in arms_table.items():
         arms.append(_arm(name, spec, root, bad))
@@ -159,7 +177,7 @@ def load_sweep(path: str | Path) -> Sweep:
     for folder in folders:
         if folders.count(folder) > 1:
             raise bad(f"two arms train into the same folder {folder}")
-    return Sweep(path.stem, train_config, tuple(seeds), tuple(arms), text)
+    return Sweep(sweep_name, train_config, tuple(seeds), tuple(arms), text)
 
 
 def _arm(name: str, spec: Any, root: Path, bad) -> Arm:
@@ -184,6 +202,16 @@ def _arm(name: str, spec: Any, root: Path, bad) -> Arm:
     if not isinstance(folder, str) or not folder.strip():
         raise bad(f"arm '{name}': folder must be a path, got {folder!r}")
     return Arm(name, config, (root / folder).resolve(), overrides)
+
+
+def reference_arm(sweep: Sweep, arm: Arm) -> Arm | None:
+    """The arm ``arm`` is paired with by seed: of the grid's arms of its algorithm whose overrides are a
+    part of its own (the shipped defaults: none), the nearest one; None for a reference itself."""
+    def items(a: Arm) -> set:
+        return {(k, repr(v)) for k, v in a.overrides.items()}
+
+    below = [a for a in sweep.arms if a.agent_config.algo == arm.agent_config.algo and items(a) < items(arm)]
+    return max(below, key=lambda a: len(a.overrides), default=None)
 
 
 def _no_unknown(table: dict, known: set[str], where: str, bad, what: str = "a known field") -> None:
@@ -225,9 +253,7 @@ def run_progress(job: Job, probe_lock: bool = True) -> RunProgress:
         if walls[-1] > walls[k]:
             rate = float((steps[-1] - steps[k]) / (walls[-1] - walls[k]))
     means = evaluations.get("mean_return", np.array([]))
-    done = (run_dir / runs.FINAL).exists() and metadata.get("status") == "complete" \
-        and metadata.get("step", 0) >= job.train_config.total_steps
-    state = "complete" if done else ("running" if probe_lock and runs.is_locked(run_dir) else "stopped")
+    state = "complete" if runs.is_complete(run_dir, job.train_config.total_steps) else ("running" if probe_lock and runs.is_locked(run_dir) else "stopped")
     hosts = tuple(dict.fromkeys(e["host"] for e in metadata.get("ran_on", []))) \
         or ((metadata["machine"]["host"],) if "host" in metadata.get("machine", {}) else ())
     return RunProgress(state, step, rate, float(means[-1]) if len(means) else None, hosts)
@@ -325,11 +351,12 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
     ``only`` picks cells as ``ARM`` or ``ARM:SEED``. Raises ``SweepError`` naming every run that
     failed, after the others have finished.
     """
+    from .training import check_same_settings
+
     jobs = _select(sweep.jobs(), only)
     todo = []
     for job in jobs:  # everything a run folder could refuse is asked here, before anything is written
         if (job.run_dir / runs.CONFIG).exists():
-            from .training import check_same_settings
             check_same_settings(job.run_dir, job.agent_config, job.train_config)
             if run_progress(job, probe_lock=False).state == "complete":
                 continue
@@ -340,6 +367,9 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
         print(f"all {len(jobs)} runs of {sweep.name} are complete", file=sys.stderr)
         return [job.run_dir for job in jobs]
     with connect(backend, scheduler, workers) as client:
+        if not client.scheduler_info()["workers"]:
+            print(f"the scheduler at {client.scheduler.address} has no workers yet; the runs start as they "
+                  f"connect", file=sys.stderr)
         _keep_grid(sweep)
         for job in todo:
             if runs.is_locked(job.run_dir):

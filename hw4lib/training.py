@@ -298,7 +298,7 @@ def _continue(run_dir: Path, total_steps: int | None, flush_denormals: bool | No
     if new.total_steps < cfg.total_steps:
         raise UsageError(f"{run_dir} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
                          f"(asked for {new.total_steps})")
-    if (run_dir / runs.FINAL).exists() and new.total_steps == cfg.total_steps:
+    if new.total_steps == cfg.total_steps and runs.is_complete(run_dir, cfg.total_steps):
         return runs.load_run(run_dir)  # finished: nothing is read but its records, nothing is written
     checkpoint = runs.load_checkpoint(run_dir) if runs.has_checkpoint(run_dir) else None
     if checkpoint is None and (run_dir / runs.FINAL).exists():  # committed results keep no checkpoint

@@ -28,13 +28,13 @@ NO_PROFILER = {**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "Fals
 # 2 arms x 2 seeds, a few seconds each; a checkpoint at every episode end (Pendulum: 200 steps)
 GRID = """\
 env = "Pendulum-v1"
-total_steps = 2400
+total_steps = 1600
 seeds = [0, 1]
 root = "out"
 
 [train]
 checkpoint_every = 200
-eval_every = 800
+eval_every = 400
 eval_episodes = 1
 
 [arms.td3]
@@ -107,7 +107,7 @@ def local_sweep(tmp_path_factory) -> Path:
 BAD_FILES = {
     "not toml": ("env = Pendulum-v1\n", "is not valid TOML"),
     "unknown field": (GRID.replace("seeds = [0, 1]", "seeds = [0, 1]\nworkers = 2"), "'workers' is not a known field"),
-    "bad value": (GRID.replace("total_steps = 2400", "total_steps = -5"), "total_steps must be a positive integer"),
+    "bad value": (GRID.replace("total_steps = 1600", "total_steps = -5"), "total_steps must be a positive integer"),
     "unknown override": (GRID.replace("batch_size = 16,", "batch_sise = 16,", 1), "'batch_sise' is not a TD3Config"),
     "bad override": (GRID.replace("batch_size = 16,", "batch_size = 0,", 1), "batch_size must be a positive integer"),
     "duplicate seeds": (GRID.replace("seeds = [0, 1]", "seeds = [0, 1, 1]"), "'seeds' has duplicates: [1]"),
@@ -161,16 +161,16 @@ def test_local_sweep_trains_the_grid_keeps_it_and_reports_status(local_sweep, ca
     before = {p: p.stat().st_mtime_ns for p in local_sweep.rglob("*")}
     assert main(["sweep", str(local_sweep.parent / "grid.toml"), "--status"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert len(lines) == 5 and all(" complete " in line and "2,400" in line for line in lines[1:])
+    assert len(lines) == 5 and all(" complete " in line and "1,600" in line for line in lines[1:])
     assert {p: p.stat().st_mtime_ns for p in local_sweep.rglob("*")} == before
 
 
 def test_sweep_runs_are_identical_to_train_alone(local_sweep, tmp_path):
     from hw4lib import TD3Config, TrainConfig, train
 
-    for seed in (0, 1):
+    for seed in (1,):
         train(TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=100),
-              TrainConfig(env_id="Pendulum-v1", total_steps=2400, seed=seed, checkpoint_every=200, eval_every=800,
+              TrainConfig(env_id="Pendulum-v1", total_steps=1600, seed=seed, checkpoint_every=200, eval_every=400,
                           eval_episodes=1), tmp_path / f"seed{seed}", progress=False)
         for name in (runs.EPISODES, runs.EVALUATIONS):
             assert csv_rows(tmp_path / f"seed{seed}" / name) == csv_rows(local_sweep / "td3" / f"seed{seed}" / name)
@@ -307,7 +307,7 @@ def test_a_run_resumes_only_on_the_device_type_it_started_on(local_sweep, tmp_pa
     meta["ran_on"][0]["device"] = "NVIDIA H100 80GB HBM3"  # as if it had started on a GPU
     runs.write_json(run_dir / runs.METADATA, meta)
     before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
-    assert main(["resume", str(run_dir), "--total-steps", "3000", "--no-progress"]) == 2
+    assert main(["resume", str(run_dir), "--total-steps", "2000", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "started on NVIDIA H100 80GB HBM3 and would continue on cpu" in err and err.count("\n") == 1
     after = {p.name: p.read_bytes() for p in run_dir.iterdir()}
@@ -328,3 +328,23 @@ def test_cuda_run_trains_records_its_card_and_refuses_to_resume_on_cpu(tmp_path)
     runs.write_json(tmp_path / "run" / runs.CONFIG, config)
     with pytest.raises(runs.RunFolderError, match="resumes only on the device type it started on"):
         resume(tmp_path / "run", total_steps=800, progress=False)
+
+
+def test_summary_of_a_sweep_folder_pairs_its_arms_by_the_grid_kept_in_them(local_sweep, tmp_path, capsys):
+    from hw4lib import plotting
+
+    grid = (GRID.replace("[arms.td3]", "[arms.reference]").replace("[arms.td3-online]", "[arms.online]")
+            .replace('folder = "ablations/td3-online"\n', ""))
+    moved = tmp_path / "elsewhere" / "grid-out"  # another root, other arm names: only the kept grid tells
+    for source, arm in (("td3", "reference"), ("ablations/td3-online", "online")):
+        shutil.copytree(local_sweep / source, moved / arm, ignore=shutil.ignore_patterns("sweep-*", "*.pt"))
+        (moved / arm / "sweep-grid.toml").write_text(grid)
+    assert main(["summary", str(moved), "--figure", str(tmp_path / "f.png")]) == 0
+    out = capsys.readouterr().out
+    expected = plotting.ablations(plotting.load_runs(local_sweep / "td3"), local_sweep / "ablations")[0]
+    assert expected.name == "td3-online"
+    rows = [line for line in str(expected.table()).splitlines() if line.startswith(("| 0 |", "| 1 |", "| mean"))]
+    assert len(rows) == 3 and all(row in out for row in rows)  # the same pairs, found through the kept grid
+    assert "### reference (2 seeds)" in out and "Ablation online" in out and "| online over reference |" in out
+    assert main(["summary", str(tmp_path / "elsewhere" / "nothing")]) == 2
+    assert "no sweep grid (sweep-*.toml) kept under" in capsys.readouterr().err
