@@ -366,15 +366,15 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
     if not todo:
         print(f"all {len(jobs)} runs of {sweep.name} are complete", file=sys.stderr)
         return [job.run_dir for job in jobs]
+    for job in todo:
+        if runs.is_locked(job.run_dir):
+            print(f"{job.label}: {job.run_dir} is being trained by another process (an orphaned run of an "
+                  f"earlier sweep?); waiting for it", file=sys.stderr)
     with connect(backend, scheduler, workers) as client:
         if not client.scheduler_info()["workers"]:
             print(f"the scheduler at {client.scheduler.address} has no workers yet; the runs start as they "
                   f"connect", file=sys.stderr)
         _keep_grid(sweep)
-        for job in todo:
-            if runs.is_locked(job.run_dir):
-                print(f"{job.label}: {job.run_dir} is being trained by another process (an orphaned run of an "
-                      f"earlier sweep?); waiting for it", file=sys.stderr)
         futures = {client.submit(run_job, job, key=f"{job.arm}-seed{job.seed}-{uuid.uuid4().hex[:8]}",
                                  pure=False): job for job in todo}
         failures = _watch(futures, jobs, progress)

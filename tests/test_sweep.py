@@ -188,7 +188,7 @@ def test_a_folder_held_by_another_process_is_waited_for_in_one_line(tmp_path, ca
     holder = threading.Thread(target=orphan)
     holder.start()
     held.wait(10)
-    threading.Timer(4.0, release.set).start()
+    threading.Timer(6.0, release.set).start()  # the driver asks at once
     try:
         assert main(["sweep", str(path), "--only", "td3", "--no-progress"]) == 0
     finally:
