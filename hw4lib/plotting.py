@@ -24,6 +24,7 @@ return the Axes (``compare_algorithms`` returns the Figure); none calls
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -42,6 +43,7 @@ __all__ = [
     "TD3_PAPER_HOPPER",
     "Ablation",
     "ablations",
+    "Listing",
     "Table",
     "bootstrap_band",
     "compare_algorithms",
@@ -51,6 +53,7 @@ __all__ = [
     "final_returns",
     "hyperparameter_table",
     "load_runs",
+    "make_table",
     "mean_over_seeds",
     "moving_average",
     "plot_ablation",
@@ -58,6 +61,8 @@ __all__ = [
     "plot_performance_profile",
     "plot_training_returns",
     "results_table",
+    "shown_path",
+    "source_listing",
     "table_markdown",
     "trained_so_far",
     "up_to",
@@ -349,6 +354,43 @@ class Table(str):
         printer.text(str(self))
 
 
+class Listing(str):
+    """Python source for a notebook: a fenced code block in Jupyter, in the PDF a listing in the report's
+    monospace font at \\small that wraps a line longer than the text width at a space (never inside an
+    identifier), the continuation indented under it."""
+
+    def _repr_markdown_(self) -> str:
+        return f"```python\n{self}\n```"
+
+    def _repr_latex_(self) -> str:
+        # plain Verbatim: no command characters, so the code needs no escaping
+        return ("\\begin{Verbatim}[fontsize=\\small, breaklines=true, breakanywhere=false, breakautoindent=true]\n"
+                + str(self) + "\n\\end{Verbatim}")
+
+    def _repr_pretty_(self, printer: Any, cycle: bool) -> None:
+        printer.text(str(self))
+
+
+def source_listing(*functions: Any) -> Listing:
+    """The source of ``functions`` (methods included), dedented, one blank line between them."""
+    import inspect
+    import textwrap
+
+    return Listing("\n\n".join(textwrap.dedent(inspect.getsource(f)).rstrip() for f in functions))
+
+
+def shown_path(path: str | Path, root: str | Path | None = None) -> str:
+    """``path`` as a reader should see it: relative to the project checkout (``root``, default the folder
+    above the package) when it lies inside it, else as given. The PDF and the executed notebooks never
+    show where the project happens to be checked out."""
+    root = Path(root) if root is not None else Path(__file__).resolve().parents[1]
+    path = Path(path)
+    try:
+        return path.resolve().relative_to(root.resolve()).as_posix() or "."
+    except ValueError:
+        return str(path)
+
+
 _LATEX_ESCAPES = {"\\": r"\textbackslash{}", "&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_",
                   "{": r"\{", "}": r"\}", "~": r"\textasciitilde{}", "^": r"\textasciicircum{}",
                   "±": r"$\pm$", "≥": r"$\geq$", "≤": r"$\leq$"}
@@ -362,24 +404,102 @@ def _markdown_escape(text: str) -> str:
     return text.replace("|", r"\|")
 
 
+# The PDF's tables: \small in the report's condensed table font (hw4lib/templates; plain \small elsewhere),
+# each column at most as wide as its share of the text width, longer cells wrapped at spaces in a \parbox,
+# so a table keeps a readable font instead of being shrunk to the margins. Widths are estimated from the
+# characters (TABLE_EM_PER_CHAR em each) against TABLE_WIDTH_EM, the text width at \small with a margin;
+# adjustbox (loaded by nbconvert's template) still shrinks a table whose estimate was short.
+TABLE_WIDTH_EM = 46.0
+TABLE_EM_PER_CHAR = 0.56
+_TABLE_COLSEP_EM = 1.2  # \tabcolsep on both sides of a column, at \small
+
+
+def _visible_lines(latex: str) -> list[str]:
+    """What a LaTeX cell prints, line by line, roughly (for width estimates only)."""
+    text = latex.replace(r"\shortstack[l]{", "").replace(r"\begin{tabular}[t]{@{}l@{}}", "")
+    text = text.replace(r"\end{tabular}", "").replace(r"$\pm$", "±").replace(r"$\geq$", "≥")
+    text = re.sub(r"\\(textbf|texttt|emph)\{", "", text)
+    text = re.sub(r"\\([_%$#&{}])", r"\1", text).replace("{", "").replace("}", "")
+    text = re.sub(r"\$([^$]*)\$", lambda m: re.sub(r"\\[a-zA-Z]+", "x", m.group(1)), text)
+    return text.split(r"\\")
+
+
+def _column_caps(columns: Sequence[Sequence[str]], width_em: float) -> list[float]:
+    """Width in em per column: the natural widths, the widest cut down (never below a column's longest
+    word) until the columns and their separators fit ``width_em``."""
+    natural, floor = [], []
+    for cells in columns:
+        lines = [line for cell in cells for line in _visible_lines(cell)]
+        natural.append(max((len(line) for line in lines), default=1) * TABLE_EM_PER_CHAR)
+        # a stacked cell's lines do not wrap; any other cell wraps at its spaces
+        rigid = [line for cell in cells if _rigid(cell) for line in _visible_lines(cell)]
+        words = [word for cell in cells if not _rigid(cell) for line in _visible_lines(cell) for word in line.split()]
+        floor.append(max((len(w) for w in rigid + words), default=1) * TABLE_EM_PER_CHAR)
+    caps = list(natural)
+    room = width_em - _TABLE_COLSEP_EM * len(caps)
+    while sum(caps) > room:
+        shrinkable = [j for j, c in enumerate(caps) if c > floor[j] + 1e-9]
+        if not shrinkable:
+            break
+        widest = max(caps[j] for j in shrinkable)
+        top = [j for j in shrinkable if caps[j] >= widest - 1e-9]
+        others = [caps[j] for j in shrinkable if caps[j] < widest - 1e-9]
+        # lower the widest columns together, to the next width or just far enough to fit
+        target = max(max(others, default=0.0), widest - (sum(caps) - room) / len(top))
+        for j in top:
+            caps[j] = max(floor[j], target)
+    return caps
+
+
+def _rigid(cell: str) -> bool:
+    return r"\shortstack" in cell or r"\begin{tabular}" in cell
+
+
+def _wrap(cell: str, cap_em: float) -> str:
+    if _rigid(cell) or max(len(line) for line in _visible_lines(cell)) * TABLE_EM_PER_CHAR <= cap_em + 1e-9:
+        return cell
+    return r"\parbox[t]{" + f"{cap_em:.1f}em" + r"}{\raggedright " + cell + r"\strut}"
+
+
 def _tabular(header: Sequence[str], cells: Sequence[Sequence[str]], *, latex_header: Sequence[str] | None = None,
-             latex_cells: Sequence[Sequence[str]] | None = None, caption: str = "") -> Table:
-    """A Table from already formatted cells; LaTeX cells default to escaped markdown cells."""
+             latex_cells: Sequence[Sequence[str]] | None = None, caption: str = "", colspec: str | None = None,
+             widths: Sequence[float] | None = None, float_: bool = False) -> Table:
+    """A Table from already formatted cells; LaTeX cells default to escaped markdown cells. ``colspec``:
+    the tabular's column types as given (no automatic wrapping), for a caller that sets its own widths;
+    ``widths``: each column's share of the text width (cells wrap to it) instead of the automatic ones;
+    ``float_``: a LaTeX float that may move to the next page top, so a long table leaves no gap."""
     lines = ["| " + " | ".join(_markdown_escape(h) for h in header) + " |",
              "|" + "|".join("---" for _ in header) + "|"]
     lines += ["| " + " | ".join(_markdown_escape(c) for c in row) + " |" for row in cells]
     markdown = "\n".join(lines) + (f"\n\n{caption}" if caption else "")
-    latex_header = latex_header or [_latex_escape(h) for h in header]
-    latex_cells = latex_cells or [[_latex_escape(c) for c in row] for row in cells]
-    # adjustbox (loaded by nbconvert's LaTeX template) shrinks a wide table to the text width
-    body = [r"\begin{center}", r"\begin{adjustbox}{max width=\linewidth}",
-            r"\begin{tabular}{" + "l" * len(header) + "}", r"\hline",
+    latex_header = list(latex_header or [_latex_escape(h) for h in header])
+    latex_cells = [list(row) for row in (latex_cells or [[_latex_escape(c) for c in row] for row in cells])]
+    if colspec is None:
+        colspec = "l" * len(header)
+        caps = (_column_caps(list(zip(latex_header, *latex_cells)), TABLE_WIDTH_EM) if widths is None else
+                [w * (TABLE_WIDTH_EM - _TABLE_COLSEP_EM * len(header)) for w in widths])
+        latex_header = [_wrap(h, cap) for h, cap in zip(latex_header, caps)]
+        latex_cells = [[_wrap(c, cap) for c, cap in zip(row, caps)] for row in latex_cells]
+    body = [r"\begin{table}[!htbp]" if float_ else "", r"\begin{center}",
+            r"{\small\ifdefined\hwtablefont\hwtablefont\fi",
+            r"\begin{adjustbox}{max width=\linewidth}",
+            r"\begin{tabular}{" + colspec + "}", r"\hline",
             " & ".join(latex_header) + r" \\", r"\hline"]
     body += [" & ".join(row) + r" \\" for row in latex_cells]
-    body += [r"\hline", r"\end{tabular}", r"\end{adjustbox}", r"\end{center}"]
+    body += [r"\hline", r"\end{tabular}", r"\end{adjustbox}}", r"\end{center}"]
     if caption:
         body.append(r"{\small\noindent " + _latex_escape(caption) + r"\par}")
-    return Table(markdown, "\n".join(body))
+    if float_:
+        body.append(r"\end{table}")
+    return Table(markdown, "\n".join(line for line in body if line))
+
+
+def make_table(header: Sequence[str], rows: Sequence[Sequence[str]], *, caption: str = "",
+               widths: Sequence[float] | None = None) -> Table:
+    """A notebook table from text cells: markdown in Jupyter, in the PDF a tabular that fits the text width
+    (``widths``: each column's share of it; default: from the cells)."""
+    return _tabular([str(h) for h in header], [[str(c) for c in row] for row in rows], caption=caption,
+                    widths=widths)
 
 
 def trained_so_far(run: Run) -> tuple[int, float]:
@@ -505,27 +625,88 @@ def table_markdown(rows: Sequence[Mapping[str, Any]]) -> str:
     return str(_tabular(header, cells))
 
 
+def _steps_short(value: float) -> str:
+    """An env step count for a table cell, in thousands: 235k, or 74.2k when not a whole thousand."""
+    if float(value).is_integer() and int(value) % 1000 == 0:
+        return f"{int(value) // 1000:,}k" if value else "0"
+    return f"{value / 1000:,.1f}k"
+
+
+def _stack(*lines: str) -> str:
+    """LaTeX for text lines stacked in one cell, the first on the row's baseline (a nested tabular)."""
+    lines = tuple(line for line in lines if line)
+    if len(lines) == 1:
+        return _latex_escape(lines[0])
+    return r"\begin{tabular}[t]{@{}l@{}}" + r"\\".join(_latex_escape(line) for line in lines) + r"\end{tabular}"
+
+
 def display_table(rows: Sequence[Mapping[str, Any]]) -> Table:
-    """``results_table`` rows for a notebook: markdown in Jupyter, a LaTeX tabular in the PDF."""
+    """``results_table`` rows for a notebook: markdown in Jupyter (``table_markdown``'s ten columns), in the
+    PDF six columns in the text's width: each value beside its step (final, best, first at the threshold,
+    trained), a step column that is the same for every seed moved into the caption, and the summary row's
+    cells on two lines."""
     header, cells = _table_cells(rows)
-    # ten columns at full width would be shrunk to an unreadable size in the PDF: two-line headers and
-    # summary cells (mean over std) keep the font close to the text's
-    latex_header = [_two_lines(h, h.rfind(" ", 0, len(h) // 2 + 4)) for h in header]
-    latex_cells = [[_latex_escape(c) for c in row] for row in cells[:-1]]
-    latex_cells += [[_two_lines(c, c.find(" ± ")) for c in cells[-1]]] if cells else []
-    caption = ("Final eval return: mean of the deterministic episodes of the last evaluation; best: the highest "
-               "evaluation and its step; train return: "
-               "mean of the last 10 training episodes (with noise); steps and time to the threshold: first "
-               "evaluation at or above it. Last row: mean ± sample std over seeds (threshold columns: over the "
-               "seeds that reached it).")
-    return _tabular(header, cells, latex_header=latex_header, latex_cells=latex_cells, caption=caption)
+    markdown_table = _tabular(header, cells)
+    seeds, summary = list(rows[:-1]), rows[-1]
+    threshold = summary["threshold"]
+    same_final = len({r["final_step"] for r in seeds}) == 1 and len(seeds) > 1
+    same_total = len({r["total_steps"] for r in seeds}) == 1 and len(seeds) > 1
 
+    def value(v: Any) -> str:
+        return "–" if v is None else f"{v:.1f}"
 
-def _two_lines(text: str, cut: int) -> str:
-    """LaTeX for ``text`` broken into two lines at index ``cut`` (a space; -1: one line): a shortstack."""
-    if cut <= 0:
-        return _latex_escape(text)
-    return r"\shortstack[l]{" + _latex_escape(text[:cut]) + r"\\" + _latex_escape(text[cut + 1:]) + "}"
+    def at(v: Any, step: Any) -> str:
+        return "–" if v is None else f"{v:.1f} at {_steps_short(step)}"
+
+    latex_header = ["seed", "final eval return" if same_final else "final eval return, at step",
+                    "best eval return, at step", "train return (last 10)",
+                    f"first eval ≥ {threshold:g}: step, time",
+                    "wall time" if same_total else "trained: steps, wall time"]
+    latex_cells = []
+    for r in seeds:
+        first = ("not reached" if r["steps_to_threshold"] is None else
+                 f"{_steps_short(r['steps_to_threshold'])}, {_seconds(r['time_to_threshold'])}")
+        latex_cells.append([_latex_escape(str(r["seed"])),
+                            _latex_escape(value(r["final_return"]) if same_final else at(r["final_return"],
+                                                                                       r["final_step"])),
+                            _latex_escape(at(r["best_return"], r["best_step"])),
+                            _latex_escape(value(r["training_return"])), _latex_escape(first),
+                            _latex_escape(_seconds(r["wall_time"]) if same_total else
+                                          f"{_steps_short(r['total_steps'])}, {_seconds(r['wall_time'])}")])
+
+    def mean_std(*pairs: tuple[Any, Any], suffix: str = "", sep: str = ", ") -> str:
+        """One cell of the summary row: the means (unit per pair) over the stds, "±" before each std."""
+        if any(p is None for p, _ in pairs):
+            return _stack("–")
+        means = sep.join(unit(p[0]) for p, unit in pairs)
+        stds = ", ".join(f"± {unit(p[1])}" for p, unit in pairs)
+        return _stack(means, stds, suffix)
+
+    def one(v: float) -> str:
+        return f"{v:.1f}"
+
+    latex_cells.append([
+        _stack("mean", "± std"),
+        mean_std((summary["final_return"], one)) if same_final else
+        mean_std((summary["final_return"], one), (summary["final_step"], _steps_short), sep=" at "),
+        mean_std((summary["best_return"], one), (summary["best_step"], _steps_short), sep=" at "),
+        mean_std((summary["training_return"], one)),
+        mean_std((summary["steps_to_threshold"], _steps_short), (summary["time_to_threshold"], _seconds),
+                 suffix=f"({summary['reached']} reached)") if summary["steps_to_threshold"] is not None
+        else _stack(f"not reached ({summary['reached']})"),
+        mean_std((summary["wall_time"], _seconds)) if same_total else
+        mean_std((summary["total_steps"], _steps_short), (summary["wall_time"], _seconds))])
+    same = [f"last evaluation at step {seeds[0]['final_step']:,}" if same_final else "",
+            f"{seeds[0]['total_steps']:,} steps trained" if same_total else ""]
+    same = "; ".join(x for x in same if x)
+    caption = ((f"Every seed: {same}. " if same else "")
+               + "Final eval return: mean of the deterministic episodes of the last evaluation; best: the highest "
+               f"evaluation; train return: mean of the last 10 training episodes (with noise); first eval ≥ "
+               f"{threshold:g}: its step and the wall time to it; k: thousand env steps. Last row: mean ± sample "
+               "std over seeds (threshold column: over the seeds that reached it).")
+    latex_header = [_latex_escape(h) for h in latex_header]
+    latex = _tabular(latex_header, [], latex_header=latex_header, latex_cells=latex_cells, caption=caption).latex
+    return Table(str(markdown_table) + f"\n\n{caption}", latex)
 
 
 def value_bias_table(runs: Sequence[Run], episodes: int = 3, margin: int = 500) -> Table:
@@ -644,10 +825,9 @@ def hyperparameter_table(run: Run) -> Table:
                "Deviations from the handout: learning_starts (uniform-random warm-up without updates) "
                "and behavior_actor (which actor explores).")
     latex_header = ["field", "symbol", "value", "meaning"]
-    table = _tabular(header, cells, latex_header=latex_header, latex_cells=latex_cells, caption=caption)
     # long help texts: a paragraph column for the meaning so the table fits the page
-    latex = table.latex.replace(r"\begin{tabular}{llll}", r"\begin{tabular}{lllp{0.5\linewidth}}")
-    return Table(str(table), latex)
+    return _tabular(header, cells, latex_header=latex_header, latex_cells=latex_cells, caption=caption,
+                    colspec=r"lllp{0.5\linewidth}", float_=True)
 
 
 def final_returns(runs: Sequence[Run]) -> np.ndarray:

@@ -1,10 +1,16 @@
 """Build the submission (handout "Rules"): one PDF with the proofs and figures, one .py with all code.
 
 ``build_report`` executes every notebook headless, top to bottom, into
-``build/executed/``, joins them in handout order (1(a)-(c), 2.2 DDPG, 2.3 TD3,
-3 Survey) behind a title page carrying the student's statements from
-``report.toml``, and typesets the result with nbconvert's LaTeX exporter and
-xelatex. ``bundle.write_bundle`` writes the single-file code.
+``build/executed/``, and joins them into one document: the answers first, in
+handout order (Problem 1: the proofs and the checks in brief; 2.1 the environment;
+2.2 DDPG; 2.3 TD3; 3 Survey; the collaboration and language-model statements
+from ``report.toml``), then an appendix, the research log: every notebook cell
+tagged ``appendix`` (ablations, spread tables, overestimation measurements,
+per-arm curves, the numerical checks in full), in notebook order. nbconvert's
+LaTeX exporter and xelatex typeset it. Cells tagged ``build-log`` (rendering
+backends, timings) keep their outputs in the executed notebooks and in
+``build/hw4_report.log``, never in the PDF. ``bundle.write_bundle`` writes the
+single-file code.
 """
 
 from __future__ import annotations
@@ -90,16 +96,77 @@ def collaboration_markdown(settings: StudentSettings, keys: tuple[str, ...]) -> 
     return "\n".join(lines)
 
 
-def _statements_latex(settings: StudentSettings) -> str:
-    from nbconvert.filters import escape_latex
+def statements_markdown(settings: StudentSettings) -> str:
+    """The handout's two statements in one section: collaboration per sub-problem, use of language models."""
+    rows = [f"- {_label(key)}: {settings.collaboration.get(key, '') or placeholder(f'collaboration.{key}')}"
+            for key in SUBPROBLEMS]
+    return "\n".join(["# Collaboration and use of language models", "", "**Collaboration, per sub-problem.**",
+                      "", *rows, "", "**Use of language models.**", "",
+                      settings.llm_use or placeholder("llm.use")])
 
-    def fill(text: str, what: str) -> str:
-        return escape_latex(text) if text else r"\textbf{[TO FILL IN --- report.toml: " + escape_latex(what) + "]}"
 
-    rows = [rf"{_label(k)} & {fill(settings.collaboration.get(k, ''), f'collaboration.{k}')} \\" for k in SUBPROBLEMS]
-    return "\n".join([r"\textbf{Collaboration, per sub-problem}\par\smallskip",
-                      r"\begin{tabular}{@{}lp{0.8\linewidth}@{}}", *rows, r"\end{tabular}\par\bigskip",
-                      r"\textbf{Use of language models}\par\smallskip", fill(settings.llm_use, "llm.use"), r"\par"])
+APPENDIX_TAG, BUILD_LOG_TAG = "appendix", "build-log"
+# where each notebook's collaboration note goes: under its section's heading
+SECTION_HEADING = {NOTEBOOKS[0]: "# Problem 1", NOTEBOOKS[1]: "# 2.2", NOTEBOOKS[2]: "# 2.3"}
+APPENDIX_INTRO = (
+    "# Appendix: research log\n\n"
+    "Not part of the answers: what they rest on, kept for the reader who wants to check them. The "
+    "numerical checks of Problem 1 in full, the measurements behind the DDPG and TD3 results "
+    "(critic overestimation, the spread of late evaluations, the DDPG-TD3 comparison curves) and the "
+    "ablations that chose the defaults, each computed from the committed run folders like the answers.")
+FRONT_LATEX = (r"The answers come first, in the handout's order: Problem 1 (the proofs, then their numerical "
+               r"checks in brief), 2.1 the environment, 2.2 DDPG, 2.3 TD3, 3 the survey, and the collaboration "
+               r"and language-model statements. The research log behind them (ablations, spread tables, "
+               r"overestimation measurements, per-arm curves, the checks in full) is the appendix, from "
+               r"page~\pageref{hw4-appendix} on.")
+
+
+def _tags(cell) -> set[str]:
+    return set(cell.get("metadata", {}).get("tags", []))
+
+
+def combine(notebooks: dict[str, object], settings: StudentSettings):
+    """One notebook: the answers in handout order, each section with its collaboration note, the survey
+    and the statements; then the appendix, every cell tagged ``appendix``, in notebook order."""
+    import nbformat
+    from nbformat.v4 import new_markdown_cell, new_notebook, new_raw_cell
+
+    combined = new_notebook()
+    combined.metadata = copy.deepcopy(next(iter(notebooks.values())).metadata)
+    combined.metadata.pop("hw4lib", None)  # the build log of one notebook, not of the report
+    combined.metadata.update(title=f"{settings.title}", date=datetime.date.today().strftime("%B %d, %Y"),
+                             authors=[{"name": settings.name or "[TO FILL IN — report.toml: student.name]"}],
+                             hw4_course=settings.course, hw4_front_latex=FRONT_LATEX)
+    appendix = []
+    for name, nb in notebooks.items():
+        cells = [c for c in nb.cells if APPENDIX_TAG not in _tags(c)]
+        appendix += [c for c in nb.cells if APPENDIX_TAG in _tags(c)]
+        # the collaboration note goes right under the section's heading
+        heading = SECTION_HEADING.get(name, "#")
+        at = next((i for i, c in enumerate(cells) if c.cell_type == "markdown" and c.source.startswith(heading)),
+                  next((i for i, c in enumerate(cells) if c.cell_type == "markdown"), 0))
+        cells.insert(at + 1, new_markdown_cell(collaboration_markdown(settings, SECTION_OF_NOTEBOOK.get(name, ()))))
+        combined.cells.extend(cells)
+    combined.cells.append(new_markdown_cell("# 3 Survey\n\n" + (settings.survey or placeholder("survey.answer"))))
+    combined.cells.append(new_markdown_cell(statements_markdown(settings)))
+    if appendix:
+        combined.cells.append(new_raw_cell(r"\clearpage\phantomsection\label{hw4-appendix}",
+                                           metadata={"raw_mimetype": "text/latex"}))
+        combined.cells.append(new_markdown_cell(APPENDIX_INTRO))
+        combined.cells.extend(appendix)
+    nbformat.validate(combined)
+    return combined
+
+
+def build_log(nb) -> list[str]:
+    """The text outputs of a notebook's ``build-log`` cells (backends, timings): the build log's, not the PDF's."""
+    lines = []
+    for cell in nb.cells:
+        if cell.cell_type == "code" and BUILD_LOG_TAG in _tags(cell):
+            for output in cell.get("outputs", []):
+                text = output.get("text", "") or output.get("data", {}).get("text/plain", "")
+                lines += [line for line in text.splitlines() if line.strip()]
+    return lines
 
 
 # ---- executing notebooks --------------------------------------------------------
@@ -119,29 +186,6 @@ def execute_notebook(source: Path, target: Path, timeout: int = 1800):
     target.parent.mkdir(parents=True, exist_ok=True)
     nbformat.write(nb, target)
     return nb
-
-
-def combine(notebooks: dict[str, object], settings: StudentSettings):
-    """One notebook in handout order: per-section collaboration notes, then the survey."""
-    import nbformat
-    from nbformat.v4 import new_markdown_cell, new_notebook
-
-    combined = new_notebook()
-    combined.metadata = copy.deepcopy(next(iter(notebooks.values())).metadata)
-    combined.metadata.update(title=f"{settings.title}", date=datetime.date.today().strftime("%B %d, %Y"),
-                             authors=[{"name": settings.name or "[TO FILL IN — report.toml: student.name]"}],
-                             hw4_statements_latex=_statements_latex(settings))
-    for name, nb in notebooks.items():
-        cells = list(nb.cells)
-        # the collaboration note goes right under the section's first heading
-        first = next((i for i, c in enumerate(cells) if c.cell_type == "markdown"), 0)
-        cells.insert(first + 1, new_markdown_cell(collaboration_markdown(settings, SECTION_OF_NOTEBOOK.get(name, ()))))
-        combined.cells.extend(cells)
-    combined.cells.append(new_markdown_cell("# 3 Survey\n\n" + (settings.survey or placeholder("survey.answer"))))
-    llm_use = settings.llm_use or placeholder("llm.use")
-    combined.cells.append(new_markdown_cell("# Use of language models\n\n" + llm_use))
-    nbformat.validate(combined)
-    return combined
 
 
 # ---- typesetting ----------------------------------------------------------------
@@ -167,7 +211,8 @@ def notebook_to_latex(nb, show_code: bool) -> tuple[str, dict]:
     exporter = LatexExporter(template_name="hw4report", extra_template_basedirs=[str(TEMPLATES)])
     exporter.exclude_input = not show_code
     exporter.exclude_input_prompt = exporter.exclude_output_prompt = True
-    tags = TagRemovePreprocessor(remove_input_tags={"hide-input"}, remove_cell_tags={"remove-cell"})
+    tags = TagRemovePreprocessor(remove_input_tags={"hide-input"}, remove_cell_tags={"remove-cell"},
+                                 remove_all_outputs_tags={BUILD_LOG_TAG})
     exporter.register_preprocessor(tags, enabled=True)
     return exporter.from_notebook_node(nb, resources={"metadata": {"name": "hw4_report"}})
 
@@ -189,8 +234,9 @@ def typeset(tex: str, resources: dict, out_pdf: Path) -> dict:
             raise ReportBuildError(f"xelatex failed (full log: {work / 'hw4_report.log'}):\n{tail}")
     log = (work / "hw4_report.log").read_text(errors="replace")
     shutil.copyfile(work / "hw4_report.pdf", out_pdf)
+    widths = [float(w) for w in re.findall(r"Overfull \\hbox \(([0-9.]+)pt too wide\)", log)]
     return {"missing_characters": sorted(set(re.findall(r"Missing character: There is no (.+?) in font", log))),
-            "overfull_boxes": log.count("Overfull \\hbox")}
+            "overfull_boxes": log.count("Overfull \\hbox"), "widest_overfull_pt": max(widths, default=0.0)}
 
 
 @dataclass
@@ -200,6 +246,7 @@ class ReportResult:
     seconds: float
     missing_characters: list[str]
     overfull_boxes: int
+    widest_overfull_pt: float = 0.0
 
 
 def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path = ROOT / "report.toml", *,
@@ -214,22 +261,37 @@ def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path
     out_dir = Path(out_dir)
     settings = read_settings(settings_path)  # a bad report.toml stops before any work
     require_tex_tools()
-    executed = {}
+    executed, log = {}, []
     for name in NOTEBOOKS:
         source, target = Path(notebooks_dir) / name, out_dir / "executed" / name
         if execute or not target.exists():
             if progress:
                 print(f"executing {name} ...", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
-            executed[name] = execute_notebook(source, target)
+            nb = execute_notebook(source, target)
+            seconds = time.perf_counter() - t0
+            nb.metadata["hw4lib"] = {"executed": datetime.datetime.now().isoformat(timespec="seconds"),
+                                     "execution_seconds": round(seconds, 1), "build_log": build_log(nb)}
+            nbformat.write(nb, target)
+            executed[name] = nb
             if progress:
-                print(f"  done in {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
+                print(f"  done in {seconds:.0f} s", file=sys.stderr, flush=True)
         else:
             executed[name] = nbformat.read(target, as_version=4)
+        meta = executed[name].metadata.get("hw4lib", {})
+        log.append(f"{name}: executed {meta.get('executed', '?')} in {meta.get('execution_seconds', '?')} s")
+        log += [f"  {line}" for line in build_log(executed[name])]
     tex, resources = notebook_to_latex(combine(executed, settings), show_code)
     pdf = out_dir / "hw4_report.pdf"
     if progress:
         print("typesetting the PDF ...", file=sys.stderr, flush=True)
     checks = typeset(tex, resources, pdf)
     code = write_bundle(out_dir / "hw4_submission.py")
-    return ReportResult(pdf=pdf, code=code, seconds=time.perf_counter() - started, **checks)
+    seconds = time.perf_counter() - started
+    log.append(f"{pdf.name}: {checks['overfull_boxes']} overfull box(es), the widest "
+               f"{checks['widest_overfull_pt']} pt; "
+               f"missing characters: {', '.join(checks['missing_characters']) or 'none'}; built in {seconds:.0f} s")
+    (out_dir / "hw4_report.log").write_text("\n".join(log) + "\n")
+    if progress:
+        print("\n".join(log), file=sys.stderr, flush=True)
+    return ReportResult(pdf=pdf, code=code, seconds=seconds, **checks)

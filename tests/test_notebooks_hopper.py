@@ -39,12 +39,25 @@ def execute(name: str, env: dict[str, str | None]) -> tuple[nbformat.NotebookNod
     return nb, time.perf_counter() - start
 
 
-def outputs(nb: nbformat.NotebookNode) -> list[dict]:
-    return [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
+def outputs(nb: nbformat.NotebookNode, tag: str | None = None, *, without: str | None = None) -> list[dict]:
+    """The code cells' outputs; ``tag``: only cells with it; ``without``: only cells without it."""
+    def keep(cell) -> bool:
+        tags = set(cell.get("metadata", {}).get("tags", []))
+        return (tag is None or tag in tags) and (without is None or without not in tags)
+
+    return [o for c in nb.cells if c.cell_type == "code" and keep(c) for o in c.get("outputs", [])]
 
 
-def text(nb: nbformat.NotebookNode) -> str:
-    return "".join(o.get("text", "") for o in outputs(nb) if o["output_type"] == "stream")
+def text(nb: nbformat.NotebookNode, tag: str | None = None, *, without: str | None = None) -> str:
+    return "".join(o.get("text", "") for o in outputs(nb, tag, without=without) if o["output_type"] == "stream")
+
+
+def markdown(nb: nbformat.NotebookNode) -> str:
+    return "\n".join(o["data"]["text/markdown"] for o in outputs(nb) if "text/markdown" in o.get("data", {}))
+
+
+def tables(outs: list[dict]) -> list[str]:
+    return [o["data"]["text/latex"] for o in outs if r"\begin{tabular}" in o.get("data", {}).get("text/latex", "")]
 
 
 def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0, intervals: int = 1) -> None:
@@ -54,16 +67,25 @@ def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0, int
     assert len(pngs) >= 3, f"expected two figures and a filmstrip, got {len(pngs)} PNG outputs"
     videos = [o for o in outs if "<video" in o.get("data", {}).get("text/html", "")]
     assert len(videos) == 1 and "image/png" in videos[0]["data"], "the video output must carry a PNG filmstrip too"
-    latex = [o["data"]["text/latex"] for o in outs if "text/latex" in o.get("data", {})]
-    # hyperparameters, results, critic bias, (TD3) the spread of late evaluations, one table per ablation arm,
-    # then the interval estimates (TD3 beside DDPG runs: and the probability of improvement)
-    spread = algo == "td3"
-    assert len(latex) == 3 + spread + ablations + intervals and all(r"\begin{tabular}" in t for t in latex)
-    assert r"final eval: IQM [95\% CI]" in latex[3 + spread + ablations]
-    assert intervals == 1 or r"TD3 over DDPG" in latex[-1]
-    assert "critic estimate" in latex[2] and "seeds whose final evaluation is below half of their best" in text(nb)
-    assert not spread or "in the last 100,000 env steps of each run" in latex[3]
-    assert "offscreen rendering backend:" in text(nb)
+    (listing,) = [latex for o in outs if r"\begin{Verbatim}" in (latex := o.get("data", {}).get("text/latex", ""))]
+    assert "def td_target(self, batch: Batch)" in listing and "breakanywhere=false" in listing
+    # the answers (cells not tagged appendix): the runs, hyperparameters, the results per seed, the interval
+    # estimates (TD3 beside DDPG runs: and P(TD3 > DDPG)); the research log (tagged appendix): the critic bias,
+    # (TD3) the spread of late evaluations and one table per ablation arm
+    main, log = tables(outputs(nb, without="appendix")), tables(outputs(nb, "appendix"))
+    assert "run folder" in main[0] and r"\texttt{gamma} & $\gamma$" in main[1]
+    assert "best eval return, at step" in main[2]
+    assert [t for t in main if r"final eval: IQM [95\% CI]" in t]
+    assert len([t for t in main if "TD3 over DDPG" in t]) == (intervals == 2)
+    assert "critic estimate" in log[0] and not [t for t in main if "critic estimate" in t]
+    assert (algo == "td3") == any("in the last 100,000 env steps of each run" in t for t in log)
+    assert len([t for t in log if "Ablation " in t]) == ablations
+    assert "seeds whose final evaluation is below half of their best" in text(nb, "appendix")
+    # plumbing only in the build log (outputs the PDF leaves out), never a path of this checkout
+    log_text = text(nb, "build-log")
+    assert "offscreen rendering backend:" in log_text and "notebook executed in" in log_text
+    assert "backend" not in text(nb, without="build-log") and " s with the " not in text(nb, without="build-log")
+    assert str(ROOT) not in json.dumps(outs)
 
 
 @pytest.fixture(scope="module")
@@ -80,8 +102,8 @@ def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(smoke, al
     check_executed(nb, algo, intervals=2 if algo == "td3" else 1)  # TD3: DDPG's smoke run exists, so P(X > Y)
     out = text(nb)
     assert f"training {algo.upper()}: 1 seed(s) x {SMOKE_STEPS:,} steps" in out
-    assert f"{SMOKE_STEPS}/{SMOKE_STEPS} steps" in out
-    assert str(ROOT / "build" / "notebook-runs" / algo / "seed0") in out
+    # the run folder relative to the project
+    assert f"| build/notebook-runs/{algo}/seed0 | 0 | complete | {SMOKE_STEPS}/{SMOKE_STEPS} |" in markdown(nb)
     if algo == "td3":  # both smoke runs exist: the comparison figure is drawn
         assert "DDPG: 1 seed(s), final evaluation return" in out
 

@@ -3,12 +3,14 @@
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
 from hw4lib.cli import main
 from hw4lib.report import build_report, read_settings
 
+ROOT = Path(__file__).resolve().parents[1]
 NEEDS_TEX = pytest.mark.skipif(shutil.which("xelatex") is None or shutil.which("pdftotext") is None,
                                reason="needs xelatex and poppler-utils (make system-deps)")
 
@@ -53,6 +55,17 @@ def test_pdf_has_every_section_figures_and_statements(executed_notebooks, tmp_pa
         assert heading in text, heading
     assert "Ada Lovelace" in text and "Charles Babbage" in text and "More proofs." in text
     assert "TO FILL IN" in text  # the fields left empty are marked, not silently blank
+    # the answers in the handout's order, then the research log (page 1 is the title and the contents)
+    body = text.split("\f", 1)[1]
+    order = ["Problem 1(a)", "Numerical checks in brief", "2.1 Environment", "2.2 DDPG", "2.3 TD3", "3 Survey",
+             "Collaboration and use of language models", "Appendix: research log", "numerical checks in full",
+             "2.2 DDPG: research log", "2.3 TD3: research log"]
+    at = [body.find(heading) for heading in order]
+    assert -1 not in at and at == sorted(at), dict(zip(order, at))
+    # no plumbing: no build timings or backends, no path of the checkout that built it
+    for plumbing in ("offscreen rendering backend", "notebook executed in", "checks ran in", str(ROOT)):
+        assert plumbing not in text, plumbing
+    assert result.widest_overfull_pt <= 10.0, result.widest_overfull_pt
     assert result.missing_characters == []
     assert not re.search(r"\$[^$\n]{1,80}\$", text), "raw $...$ math left in the PDF"
     images = subprocess.run(["pdfimages", "-list", str(result.pdf)], capture_output=True, text=True, check=True)
