@@ -51,3 +51,26 @@ def test_td3_trains_and_evaluates_on_lunar_lander_continuous(tmp_path):
     agent = load_agent(run_dir)
     action = agent.act(np.zeros(8, dtype=np.float32), explore=False)
     assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
+
+
+@pytest.mark.slow
+def test_td3_notebook_on_lunar_lander_trains_there_and_skips_the_video():
+    """HW4_ENV is the notebooks' env parameter: Hopper's runs in results/ do not apply, so the notebook trains a
+    smoke run into build/notebook-runs/<env>/td3, shows its figures and tables, and says in one line that there
+    is no video (MuJoCo envs only)."""
+    pytest.importorskip("Box2D", reason="the box2d extra: pip install -e .[box2d]")
+    from tests.test_notebooks_hopper import NAMES, ROOT, execute, markdown, outputs, text
+
+    nb, _ = execute(NAMES["td3"], {"HW4_ENV": ENV_ID, "HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": None,
+                                   "HW4_RESULTS": None})
+    outs = outputs(nb)
+    assert not [o for o in outs if o["output_type"] == "error"]
+    out = text(nb)
+    assert f"training TD3: 1 seed(s) x 600 steps of {ENV_ID}" in out
+    assert f"| build/notebook-runs/{ENV_ID}/td3/seed0 | 0 | complete | 600/600 |" in markdown(nb)
+    shown = text(nb, without="build-log")  # what the PDF shows; the build log says it again
+    assert shown.count("no video") == 1 and f"no video: {ENV_ID} is not a MuJoCo env" in shown
+    assert not [o for o in outs if "<video" in o.get("data", {}).get("text/html", "")]
+    assert sum("image/png" in o.get("data", {}) for o in outs) >= 3  # training, evaluation, performance profile
+    run = load_run(ROOT / "build" / "notebook-runs" / ENV_ID / "td3" / "seed0")
+    assert run.train_config.env_id == ENV_ID and run.evaluations["step"].tolist() == [150, 300, 450, 600]
