@@ -7,8 +7,9 @@
 
 The wall time is the sweep command's: for local it includes making the cluster, for dask the cluster is
 already up (as on a cluster). Start-up: local, a LocalCluster and its client made and closed on their
-own; dask, from starting the scheduler to both workers registered. The backends alternate over ``--rounds``, so a drift in the
-machine's load falls on all of them. Prints a table and writes benchmarks/results/sweep.json.
+own; dask, from starting the scheduler to both workers registered. The backends alternate over
+``--rounds``, so a drift in the machine's load falls on all of them. Prints a table and writes
+benchmarks/results/sweep.json.
 
     python benchmarks/bench_sweep.py [--env Hopper-v5] [--steps 3000] [--rounds 2]
 """

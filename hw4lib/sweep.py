@@ -253,7 +253,10 @@ def run_progress(job: Job, probe_lock: bool = True) -> RunProgress:
         if walls[-1] > walls[k]:
             rate = float((steps[-1] - steps[k]) / (walls[-1] - walls[k]))
     means = evaluations.get("mean_return", np.array([]))
-    state = "complete" if runs.is_complete(run_dir, job.train_config.total_steps) else ("running" if probe_lock and runs.is_locked(run_dir) else "stopped")
+    if runs.is_complete(run_dir, job.train_config.total_steps):
+        state = "complete"
+    else:
+        state = "running" if probe_lock and runs.is_locked(run_dir) else "stopped"
     hosts = tuple(dict.fromkeys(e["host"] for e in metadata.get("ran_on", []))) \
         or ((metadata["machine"]["host"],) if "host" in metadata.get("machine", {}) else ())
     return RunProgress(state, step, rate, float(means[-1]) if len(means) else None, hosts)

@@ -141,7 +141,8 @@ def test_dead_scheduler_address_is_reported_in_one_line_within_30_s(tmp_path, ca
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     start = time.monotonic()
-    assert main(["sweep", str(write_grid(tmp_path)), "--backend", "dask", "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
+    dead = f"tcp://127.0.0.1:{port}"
+    assert main(["sweep", str(write_grid(tmp_path)), "--backend", "dask", "--scheduler", dead]) == 2
     assert time.monotonic() - start < 30
     err = capsys.readouterr().err
     assert f"no Dask scheduler answered at tcp://127.0.0.1:{port}" in err and err.count("\n") == 1
@@ -241,7 +242,8 @@ def cluster(tmp_path):
     try:
         procs["scheduler"] = subprocess.Popen(
             [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--dashboard-address",
-             "127.0.0.1:0", "--scheduler-file", str(address_file)], stdout=logs, stderr=subprocess.STDOUT, start_new_session=True, env=NO_PROFILER)
+             "127.0.0.1:0", "--scheduler-file", str(address_file)],
+            stdout=logs, stderr=subprocess.STDOUT, start_new_session=True, env=NO_PROFILER)
         wait_for(lambda: address_file.exists() and address_file.read_text().strip(), 60, "the scheduler", 0.2)
         address = json.loads(address_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
