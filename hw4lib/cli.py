@@ -196,6 +196,11 @@ def _summarize(args: argparse.Namespace, groups: dict, reference: str, arm_dirs,
     """Per-seed tables of each group, each arm against the ``reference`` group by seed, interval estimates."""
     from . import analysis, plotting
 
+    for run in (run for runs in groups.values() for run in runs if len(run.evaluations["step"])):
+        if args.at_step is not None and args.at_step < run.evaluations["step"][0]:
+            raise UsageError(f"--at-step {args.at_step:,} is before the first evaluation of {run.run_dir} "
+                             f"(step {int(run.evaluations['step'][0]):,})")
+
     for name, runs in groups.items():
         at = "" if args.at_step is None else f", at step {args.at_step:,}"
         print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''}{at})\n")

@@ -213,6 +213,9 @@ def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_p
     assert "Ablation td3-online: mean of the last three deterministic evaluations up to step 200," in out
     assert main(["summary", str(root), "--at-step", "500"]) == 0  # past the arm's end: no ablation table
     assert "Ablation" not in capsys.readouterr().out
+    assert main(["summary", str(root), "--at-step", "100"]) == 2  # before any evaluation: one line, no traceback
+    assert capsys.readouterr().err == (f"error: --at-step 100 is before the first evaluation of {root / 'td3' / 'seed0'}"
+                                       " (step 200)\n")
     assert main(["summary", str(root), "--at-step", "0"]) == 2
     assert "--at-step must be a positive number" in capsys.readouterr().err
     assert main(["summary", str(tmp_path / "empty")]) == 2
