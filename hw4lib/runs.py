@@ -86,6 +86,16 @@ def is_locked(run_dir: Path) -> bool:
         return True
 
 
+def holds_something_else(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds files that are not a run's: neither its files nor the temporary file
+    of an atomic write that a kill interrupted (``.<name>.*.tmp``, left by a run killed while starting)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir() or (run_dir / CONFIG).exists():
+        return False
+    ours = tuple(f".{name}." for name in RUN_FILES)
+    return any(not (p.name.startswith(ours) and p.name.endswith(".tmp")) for p in run_dir.iterdir())
+
+
 def is_complete(run_dir: Path, total_steps: int) -> bool:
     """Trained to ``total_steps`` and closed: its final weights and its last checkpoint both written
     (a kill between the two leaves ``final.pt`` beside an older checkpoint, and the run unfinished)."""

@@ -363,7 +363,7 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
             check_same_settings(job.run_dir, job.agent_config, job.train_config)
             if run_progress(job, probe_lock=False).state == "complete":
                 continue
-        elif job.run_dir.is_dir() and any(job.run_dir.iterdir()):
+        elif runs.holds_something_else(job.run_dir):
             raise SweepFileError(f"{job.run_dir} is not empty and holds no hw4lib run")
         todo.append(job)
     if not todo:

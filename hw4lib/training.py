@@ -209,9 +209,13 @@ def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
     ``train`` calls it inside ``runs.one_trainer``, which has already refused a path that is
     not a folder and made a missing one."""
     run_dir = Path(run_dir)
+    if runs.holds_something_else(run_dir):
+        raise runs.RunFolderError(f"{run_dir} is not empty and holds no hw4lib run; choose another --run-dir")
     if run_dir.is_dir() and any(run_dir.iterdir()):
-        if not (run_dir / runs.CONFIG).exists():
-            raise runs.RunFolderError(f"{run_dir} is not empty and holds no hw4lib run; choose another --run-dir")
+        if not (run_dir / runs.CONFIG).exists():  # only what a run killed while starting left: start it anew
+            for leftover in run_dir.iterdir():
+                leftover.unlink()
+            return
         if not overwrite:
             raise runs.RunFolderError(f"{run_dir} already holds a run; use 'resume {run_dir}' or pass --overwrite")
         for name in runs.RUN_FILES:  # only our own files; anything else the user put there stays

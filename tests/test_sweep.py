@@ -350,3 +350,22 @@ def test_summary_of_a_sweep_folder_pairs_its_arms_by_the_grid_kept_in_them(local
     assert "### reference (2 seeds)" in out and "Ablation online" in out and "| online over reference |" in out
     assert main(["summary", str(tmp_path / "elsewhere" / "nothing")]) == 2
     assert "no sweep grid (sweep-*.toml) kept under" in capsys.readouterr().err
+
+
+def test_a_run_killed_while_starting_is_started_again_but_a_foreign_folder_is_refused(tmp_path):
+    from hw4lib import TD3Config, TrainConfig
+    from hw4lib.training import run_to_budget
+
+    agent = TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=100)
+    cfg = TrainConfig(env_id="Pendulum-v1", total_steps=400, eval_every=400, eval_episodes=1)
+    started = tmp_path / "started"
+    started.mkdir()
+    (started / ".config.json.x1y2.tmp").write_bytes(b'{"form')  # an atomic write the kill interrupted
+    assert run_to_budget(agent, cfg, started).metadata["status"] == "complete"
+    assert sorted(p.name for p in started.iterdir() if p.name.startswith(".")) == []
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(runs.RunFolderError, match="is not empty and holds no hw4lib run"):
+        run_to_budget(agent, cfg, foreign)
+    assert [p.name for p in foreign.iterdir()] == ["notes.txt"]

@@ -151,12 +151,12 @@ def test_extending_a_finished_run_equals_a_longer_run(tmp_path, monkeypatch, kil
 
 
 def test_sweep_resume_refuses_other_settings(tmp_path):
-    from hw4lib.sweep import _check_same_settings
+    from hw4lib.training import check_same_settings
 
     run = small_run(tmp_path, "run", total=300)
-    _check_same_settings(run.run_dir, run.agent_config, replace(run.train_config, total_steps=600))  # budget may grow
+    check_same_settings(run.run_dir, run.agent_config, replace(run.train_config, total_steps=600))  # budget may grow
     with pytest.raises(ValueError, match="batch_size=32 \\(asked 64\\)"):
-        _check_same_settings(run.run_dir, replace(run.agent_config, batch_size=64), run.train_config)
+        check_same_settings(run.run_dir, replace(run.agent_config, batch_size=64), run.train_config)
 
 
 def test_runs_from_before_flushing_read_as_unflushed_and_can_switch_it_on(tmp_path):
