@@ -215,7 +215,8 @@ def test_driver_killed_then_the_same_command_finishes_untouched_and_identical(lo
     with open(tmp_path / "driver.log", "w") as log:  # a file, not a pipe: a stray worker could hold a pipe open
         driver = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
-        finished = wait_for(lambda: [c for c in CELLS if (out / c[0] / f"seed{c[1]}" / runs.FINAL).exists()], 300,
+        # finished: final weights and the closing checkpoint written (a kill between the two leaves a run to resume)
+        finished = wait_for(lambda: [c for c in CELLS if runs.is_complete(out / c[0] / f"seed{c[1]}", 1600)], 300,
                             "a first run to finish")
         driver.kill()  # SIGKILL: no clean-up of any kind
         driver.wait(timeout=30)
