@@ -101,7 +101,7 @@ class Sweep:
     def jobs(self) -> list[Job]:
         """Seed-major, so the arms of one seed (the pairs a comparison needs) finish together."""
         return [Job(arm.name, seed, arm.agent_config, replace(self.train_config, seed=seed),
-                    arm.folder / f"seed{seed}") for seed in self.seeds for arm in self.arms]
+                    seed_dir(arm.folder, seed)) for seed in self.seeds for arm in self.arms]
 
 
 def seed_dir(run_root: Path, seed: int) -> Path:
@@ -361,7 +361,7 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
     for job in jobs:  # everything a run folder could refuse is asked here, before anything is written
         if (job.run_dir / runs.CONFIG).exists():
             check_same_settings(job.run_dir, job.agent_config, job.train_config)
-            if run_progress(job, probe_lock=False).state == "complete":
+            if runs.is_complete(job.run_dir, job.train_config.total_steps):
                 continue
         elif runs.holds_something_else(job.run_dir):
             raise SweepFileError(f"{job.run_dir} is not empty and holds no hw4lib run")
@@ -416,17 +416,21 @@ def _watch(futures: dict[Any, Job], jobs: list[Job], progress: bool) -> list[str
     bars = {job: tqdm(total=job.train_config.total_steps, position=i, desc=job.label.ljust(width), unit="step",
                       disable=not progress, dynamic_ncols=True, leave=True) for i, job in enumerate(jobs)}
     failures, pending = [], dict(futures)
+    stale = set(jobs) if progress else set()  # folders to read: all once, then those of the runs still going
     try:
         while True:
-            for job, bar in bars.items():
-                p = run_progress(job, probe_lock=False)
+            for job in stale:
+                bar, p = bars[job], run_progress(job, probe_lock=False)
                 bar.update(p.step - bar.n)
                 rate = "" if p.steps_per_second is None else f"{p.steps_per_second:.0f} steps/s"
                 ev = "" if p.last_eval is None else f"eval {p.last_eval:.0f}"
                 bar.set_postfix_str(", ".join(x for x in (rate, ev) if x), refresh=False)
                 bar.refresh()
+            if not pending:
+                return failures
+            stale = set(pending.values()) if progress else set()
             for future, job in list(pending.items()):
-                if future.done():
+                if future.done():  # its folder is read once more, for the final line
                     del pending[future]
                     if future.status == "finished":
                         if not progress:
@@ -437,9 +441,8 @@ def _watch(futures: dict[Any, Job], jobs: list[Job], progress: bool) -> list[str
                         exc = future.exception()
                         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
                         failures.append(f"{job.label}: {type(exc).__name__}: {reason}")
-            if not pending:
-                return failures
-            time.sleep(POLL_S)
+            if pending:
+                time.sleep(POLL_S)
     finally:
         for bar in bars.values():
             bar.close()
