@@ -119,7 +119,8 @@ def _rewrite(text: str, module: str, modules: set[str]) -> str:
             elif alias.asname and alias.asname != alias.name:
                 binds.append(f"{alias.asname} = {alias.name}")
         names = ", ".join(a.name for a in node.names)
-        replacement = [f"{indent}{b}" for b in binds] or [f"{indent}# bundled: {names} defined in this file"]
+        replacement = [f"{indent}{b}" for b in binds] or [  # a long list of names wraps, as the source did
+            f"{indent}# {line}" for line in textwrap.wrap(f"bundled: {names} defined in this file", 110 - len(indent))]
         comment = lines[node.lineno - 1].split("#", 1)[1].strip() if "#" in lines[node.lineno - 1] else ""
         if comment and binds:
             replacement[0] += f"  # {comment}"

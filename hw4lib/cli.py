@@ -131,13 +131,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("run_dir", type=Path)
     p.add_argument("--out", type=Path, default=Path("hopper.mp4"), help="mp4 path (default: hopper.mp4)")
     p.add_argument("--episodes", type=int, default=1, help="episodes to record (default: 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default: 0)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="seed of the first episode's start state, then seed+1, ... (default: the run's own "
+                        "evaluation start states, so the first episode is its last evaluation's first)")
     p.add_argument("--width", type=int, default=480, help="frame width in pixels (default: 480)")
     p.add_argument("--height", type=int, default=480, help="frame height in pixels (default: 480)")
-    p.add_argument("--fps", type=int, default=50, help="video frames per second (default: 50)")
+    p.add_argument("--fps", type=float, default=25.0,
+                   help="video frames per second, rounded so the video plays in real time: one frame every "
+                        "round(1 / (fps dt)) env steps (default: 25, every 5th step of Hopper)")
     p.add_argument("--backend", choices=["egl", "osmesa"], default=None,
                    help="OpenGL backend (default: MUJOCO_GL if set, else EGL, then OSMesa)")
-    p.add_argument("--quality", action="store_true", help="shadows and reflections on (about 4x slower)")
+    p.add_argument("--quality", action="store_true",
+                   help="shadows, reflections and multisampling on (several times slower on a CPU)")
 
     p = sub.add_parser("summary", help="tables and the DDPG-vs-TD3 figure of a results folder",
                        description="Print the per-seed results table of <root>/ddpg and <root>/td3 as markdown, "
@@ -169,11 +174,12 @@ def _summary(args: argparse.Namespace) -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # a script, not a notebook: no display needed
-    from . import plotting, sweep
+    from . import runs as run_folders
+    from . import sweep
 
     if args.at_step is not None and args.at_step <= 0:
         raise UsageError(f"--at-step must be a positive number of env steps, got {args.at_step}")
-    groups = {name.upper(): plotting.load_runs(args.root / name) for name in ("ddpg", "td3")}
+    groups = {name.upper(): run_folders.load_runs(args.root / name) for name in ("ddpg", "td3")}
     groups = {name: runs for name, runs in groups.items() if runs}
     if groups:
         _summarize(args, groups, "TD3", args.root / "ablations", args.figure or args.root / "hopper.png")
@@ -186,7 +192,7 @@ def _summary(args: argparse.Namespace) -> None:
     for grid in grids:
         for reference in [arm for arm in grid.arms if sweep.reference_arm(grid, arm) is None]:
             arms = [arm for arm in grid.arms if sweep.reference_arm(grid, arm) is reference]
-            runs = plotting.load_runs(reference.folder)
+            runs = run_folders.load_runs(reference.folder)
             if runs:
                 figure = args.figure or args.root / f"{grid.name}-{reference.name}.png"
                 _summarize(args, {reference.name: runs}, reference.name, [arm.folder for arm in arms], figure)
@@ -194,7 +200,8 @@ def _summary(args: argparse.Namespace) -> None:
 
 def _summarize(args: argparse.Namespace, groups: dict, reference: str, arm_dirs, figure: Path) -> None:
     """Per-seed tables of each group, each arm against the ``reference`` group by seed, interval estimates."""
-    from . import analysis, plotting
+    from . import analysis, plotting, tables
+    from .runs import trained_so_far, up_to
 
     for run in (run for runs in groups.values() for run in runs if len(run.evaluations["step"])):
         if args.at_step is not None and args.at_step < run.evaluations["step"][0]:
@@ -204,18 +211,18 @@ def _summarize(args: argparse.Namespace, groups: dict, reference: str, arm_dirs,
     for name, runs in groups.items():
         at = "" if args.at_step is None else f", at step {args.at_step:,}"
         print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''}{at})\n")
-        shown = runs if args.at_step is None else [plotting.up_to(run, args.at_step) for run in runs]
-        print(plotting.table_markdown(plotting.results_table(shown, threshold=args.threshold)))
+        shown = runs if args.at_step is None else [up_to(run, args.at_step) for run in runs]
+        print(tables.table_markdown(analysis.results_table(shown, threshold=args.threshold)))
         print()
-        for ablation in plotting.ablations(runs, arm_dirs, at_step=args.at_step):
+        for ablation in analysis.ablations(runs, arm_dirs, at_step=args.at_step):
             print(f"{ablation.table()}\n")
     # interval estimates (Agarwal et al. 2021) over the runs that reached --at-step (else each group's longest
     # run's steps): a run still short of it is left out; each arm as in its comparison above
 
     def budget(runs: list) -> int:
-        return args.at_step or max(plotting.trained_so_far(run)[0] for run in runs)
+        return args.at_step or max(trained_so_far(run)[0] for run in runs)
 
-    arms = plotting.ablations(groups[reference], arm_dirs, at_step=args.at_step) if reference in groups else []
+    arms = analysis.ablations(groups[reference], arm_dirs, at_step=args.at_step) if reference in groups else []
     at = f"at step {args.at_step:,}" if args.at_step else "each at its longest run's steps, each arm at its budget"
     print(f"### Interval estimates over runs ({at}; runs short of it left out)\n")
     shown = {name: analysis.runs_at(runs, budget(runs)) for name, runs in groups.items()}
@@ -338,35 +345,23 @@ def _print_summary(run) -> None:
               f"{ev['mean_return'][-1]:.1f} ± {ev['std_return'][-1]:.1f} at step {int(ev['step'][-1])}")
 
 
-def _replay_settings(run_dir: Path) -> TrainConfig:
-    """The run's TrainConfig, with torch's numerics set to the run's (see ``use_numerics``).
-    A missing or foreign folder is refused here, before any env or GL work."""
-    from .runs import read_train_config
-    from .training import use_numerics
-
-    cfg = read_train_config(run_dir)
-    use_numerics(cfg)
-    return cfg
-
-
 def _evaluate(args: argparse.Namespace) -> None:
     import numpy as np
 
     from .envs import make_env
-    from .runs import load_agent
-    from .training import evaluate, evaluation_seeds
+    from .rollout import evaluate, evaluation_seeds, numerics
+    from .runs import load_agent, read_train_config
 
     if args.episodes <= 0:
         raise UsageError(f"--episodes must be a positive integer, got {args.episodes}")
-    cfg = _replay_settings(args.run_dir)
+    cfg = read_train_config(args.run_dir)  # a missing or foreign folder is refused before any env work
     agent = load_agent(args.run_dir)
-    if args.seed is None:
-        seeds = evaluation_seeds(cfg.seed, args.episodes)
-    else:
-        seeds = [args.seed + i for i in range(args.episodes)]
+    seeds = evaluation_seeds(cfg.seed, args.episodes) if args.seed is None else \
+        [args.seed + i for i in range(args.episodes)]
     env = make_env(cfg.env_id)
     try:
-        returns = evaluate(agent, env, seeds)
+        with numerics(cfg):  # the run's: another thread count or flushing changes a long episode
+            returns = evaluate(agent, env, seeds)
     finally:
         env.close()
     print(f"{args.run_dir}: deterministic return over {args.episodes} episode(s): "
@@ -376,10 +371,11 @@ def _evaluate(args: argparse.Namespace) -> None:
 def _render(args: argparse.Namespace) -> None:
     for name in ("episodes", "width", "height", "fps"):
         if getattr(args, name) <= 0:
-            raise UsageError(f"--{name} must be a positive integer, got {getattr(args, name)}")
-    _replay_settings(args.run_dir)
+            raise UsageError(f"--{name} must be positive, got {getattr(args, name)}")
     from .render import render_run  # chooses the GL backend before MuJoCo is imported
+    from .runs import read_train_config
 
+    read_train_config(args.run_dir)  # a missing or foreign folder is refused before any GL work
     results = render_run(args.run_dir, args.out, episodes=args.episodes, seed=args.seed, width=args.width,
                          height=args.height, fps=args.fps, backend=args.backend, quality=args.quality)
     for r in results:

@@ -26,14 +26,23 @@ class EnvSpec:
     action_high: tuple[float, ...]
 
 
-def make_env(env_id: str) -> gym.Env:
-    """``gymnasium.make`` with checks that the env suits DDPG/TD3.
+def is_mujoco(env_id: str) -> bool:
+    """Whether ``env_id`` is registered as a MuJoCo env (the kind ``hw4lib.render`` films), without making it."""
+    try:
+        entry = gym.spec(env_id).entry_point
+    except gym.error.Error:  # a `module:Env-v0` id is registered only when it is made
+        return False
+    return "mujoco" in (entry if isinstance(entry, str) else getattr(entry, "__module__", ""))
+
+
+def make_env(env_id: str, **kwargs) -> gym.Env:
+    """``gymnasium.make(env_id, **kwargs)`` with checks that the env suits DDPG/TD3.
 
     Raises ``UsageError`` with a one-line message for an unknown id, a discrete
     or unbounded action space, or a non-vector observation.
     """
     try:
-        env = gym.make(env_id)
+        env = gym.make(env_id, **kwargs)
     except (gym.error.Error, ModuleNotFoundError, ImportError, AttributeError, ValueError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise UsageError(f"cannot make env {env_id!r}: {reason}") from None

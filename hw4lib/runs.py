@@ -23,7 +23,7 @@ import sys
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager, nullcontext
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -299,3 +299,43 @@ def load_run(run_dir: Path) -> Run:
                metadata=read_json(run_dir / METADATA) if (run_dir / METADATA).exists() else {},
                episodes=read_csv(run_dir / EPISODES) if (run_dir / EPISODES).exists() else empty_ep,
                evaluations=read_csv(run_dir / EVALUATIONS) if (run_dir / EVALUATIONS).exists() else empty_ev)
+
+
+def load_runs(root: str | Path) -> list[Run]:
+    """Every run folder under ``root`` (``root`` itself if it is one), sorted by seed; none for a missing
+    ``root``, so ``if load_runs(...)`` asks whether results exist."""
+    root = Path(root)
+    if not root.is_dir():
+        return []
+    if (root / CONFIG).exists():
+        folders = [root]
+    else:  # results/<algo>/seed*; deeper layouts are searched when there is none at the top
+        folders = [p for p in sorted(root.iterdir()) if (p / CONFIG).is_file()]
+        folders = folders or sorted({p.parent for p in root.rglob(CONFIG)})
+    return sorted((load_run(folder) for folder in folders), key=lambda r: (r.train_config.seed, str(r.run_dir)))
+
+
+def trained_so_far(run: Run) -> tuple[int, float]:
+    """Env steps and wall seconds trained so far: the largest of metadata.json and the
+    CSVs' last rows (a live run's metadata lags until its next checkpoint)."""
+    steps = [float(run.metadata.get("step", 0) or 0)]
+    walls = [float(run.metadata.get("wall_time", 0.0) or 0.0)]
+    for table in (run.episodes, run.evaluations):
+        if len(table["step"]):
+            steps.append(float(table["step"][-1]))
+            walls.append(float(table["wall_time"][-1]))
+    return int(max(steps)), max(walls)
+
+
+def up_to(run: Run, step: int) -> Run:
+    """The run as it stood at env step ``step``: episodes and evaluations after it dropped, so runs of
+    different lengths compare at one budget (an arm of 100k against reference runs of 150k). The steps
+    and wall time trained are the cut run's too."""
+    def keep(table: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+        return {k: [x for x, m in zip(v, mask) if m] if isinstance(v, list) else v[mask] for k, v in table.items()}
+
+    metadata = run.metadata
+    if trained_so_far(run)[0] > step:  # metadata.json speaks of the whole run: let the kept rows tell
+        metadata = {**metadata, "step": 0, "wall_time": 0.0}
+    return replace(run, metadata=metadata, episodes=keep(run.episodes, run.episodes["step"] <= step),
+                   evaluations=keep(run.evaluations, run.evaluations["step"] <= step))

@@ -33,6 +33,7 @@ from .buffer import ReplayBuffer
 from .config import DDPGConfig, TrainConfig, differences
 from .envs import env_spec, make_env
 from .errors import UsageError, UserFacingError
+from .rollout import evaluate, evaluation_seeds, numerics
 
 
 # True: a tqdm bar; False: silent; a callable: called as report(step, status_text) every 100 steps
@@ -88,13 +89,6 @@ class LoopState:
         return dict(self.__dict__)
 
 
-def use_numerics(cfg: TrainConfig) -> None:
-    """Set torch's thread count and subnormal flushing to the run's. Both change float results, and
-    long Hopper episodes are chaotic: a replay with other settings would not match evaluations.csv."""
-    torch.set_num_threads(cfg.torch_threads)
-    torch.set_flush_denormal(cfg.flush_denormals)
-
-
 def resolve_device(name: str) -> torch.device:
     """'cpu', 'cuda', or 'auto' (CUDA when this machine has it, else the CPU)."""
     if name == "auto":
@@ -131,51 +125,6 @@ def bf16_warning(agent_config: DDPGConfig, device: torch.device) -> str | None:
 
 def _device_record(device: torch.device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
-
-
-def evaluation_seeds(seed: int, episodes: int) -> list[int]:
-    """Fixed start states for every evaluation of a run, apart from the training env's."""
-    return [int(x) for x in np.random.SeedSequence([seed, 2024]).generate_state(episodes)]
-
-
-def evaluate(agent: DDPG, env, seeds: list[int]) -> np.ndarray:
-    """Deterministic returns of μ(s; θ), one episode per seed, no exploration noise."""
-    returns = []
-    for s in seeds:
-        obs, _ = env.reset(seed=s)
-        total, done = 0.0, False
-        while not done:
-            obs, reward, terminated, truncated, _ = env.step(agent.act(obs, explore=False))
-            total += float(reward)
-            done = terminated or truncated
-        returns.append(total)
-    return np.array(returns)
-
-
-def value_estimates(agent: DDPG, env, seed: int, gamma: float, margin: int = 500) -> tuple[np.ndarray, np.ndarray]:
-    """Along one deterministic episode from ``env.reset(seed=seed)``: each critic's estimate
-    Q(s_t, μ(s_t; θ); φ_l), shape (K, n), and the discounted return actually obtained from s_t, shape (n,).
-
-    The gap is the critics' estimation bias (the TD3 paper's Fig. 1). After a truncation the last
-    ``margin`` states are dropped, since the critic rightly counts rewards past the time limit.
-    """
-    obs, _ = env.reset(seed=seed)
-    states, actions, rewards, terminated = [], [], [], False
-    while True:
-        action = agent.act(obs, explore=False)
-        states.append(obs)
-        actions.append(action)
-        obs, reward, terminated, truncated, _ = env.step(action)
-        rewards.append(float(reward))
-        if terminated or truncated:
-            break
-    returns, future = np.zeros(len(rewards)), 0.0
-    for t in reversed(range(len(rewards))):  # G_t = r_t + γ G_{t+1}, G_T = 0 at a terminal state
-        future = rewards[t] + gamma * future
-        returns[t] = future
-    keep = len(rewards) if terminated else max(len(rewards) - margin, 0)
-    q = agent.q_values(np.array(states[:keep]), np.array(actions[:keep])).reshape(-1, keep)
-    return q, returns[:keep]
 
 
 def _git_commit() -> str:
@@ -353,16 +302,13 @@ def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress, worke
         _record_where(run_dir, device, from_step, worker)
     if from_step < cfg.total_steps and (warning := bf16_warning(agent_config, device)):
         print(warning, file=sys.stderr)
-    previous_threads = torch.get_num_threads()
-    use_numerics(cfg)
     env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
     try:
-        return _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress, device)
+        with numerics(cfg):
+            return _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress, device)
     finally:
         env.close()
         eval_env.close()
-        torch.set_num_threads(previous_threads)
-        torch.set_flush_denormal(False)  # torch's default; it cannot be read back
 
 
 def _check_device(run_dir: Path, device: torch.device) -> None:

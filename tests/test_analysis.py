@@ -19,6 +19,7 @@ import pytest  # noqa: E402
 from scipy import stats  # noqa: E402
 
 from hw4lib import analysis, plotting  # noqa: E402
+from hw4lib import runs as run_folders  # noqa: E402
 from hw4lib.cli import main  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
@@ -137,13 +138,13 @@ def row(markdown: str, name: str) -> list[str]:
 
 @needs_results
 def test_run_scores_and_interval_table_on_the_committed_runs() -> None:
-    runs = plotting.load_runs(RESULTS / "td3")
+    runs = run_folders.load_runs(RESULTS / "td3")
     final, last_three = analysis.run_scores(runs, 300_000)
     hand = [evaluations_up_to(run.run_dir, 300_000) for run in runs if reached(run.run_dir, 300_000)]
     assert np.allclose(final, [ev[-1] for ev in hand]) and np.allclose(last_three, [np.mean(ev[-3:]) for ev in hand])
     done = [run for run in runs if reached(run.run_dir, 400_000)]
     assert not np.allclose(final[:len(done)], analysis.run_scores(done)[0])  # they go on to 400k: the cut matters
-    short = plotting.up_to(runs[0], 100_000)  # a run still short of 300k is left out there, counted at 100k
+    short = run_folders.up_to(runs[0], 100_000)  # a run still short of 300k is left out there, counted at 100k
     assert len(analysis.run_scores([*runs, short], 300_000)[0]) == len(hand)
     assert analysis.run_scores([*runs, short], 100_000)[0][-1] == evaluations_up_to(runs[0].run_dir, 100_000)[-1]
     table = analysis.interval_table({"TD3": runs}, step=300_000)
@@ -152,7 +153,7 @@ def test_run_scores_and_interval_table_on_the_committed_runs() -> None:
     assert cells[2] == str(len(hand)) and cells[3] == f"{hand_iqm(final):.1f} [{low:.1f}, {high:.1f}]"
     assert cells[4].startswith(f"{final.mean():.1f} [") and cells[5].startswith(f"{hand_iqm(last_three):.1f} [")
     assert r"final eval: IQM [95\% CI]" in table.latex
-    ddpg = plotting.load_runs(RESULTS / "ddpg")
+    ddpg = run_folders.load_runs(RESULTS / "ddpg")
     with pytest.raises(ValueError, match="same seeds"):
         analysis.improvement_table([("paired, wrong seeds", runs[:2], ddpg[1:3], True)], step=300_000)
 
@@ -192,7 +193,7 @@ def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(t
 @needs_results
 @pytest.mark.skipif(shutil.which("xelatex") is None, reason="xelatex is not installed")
 def test_tables_latex_compiles_without_missing_characters(tmp_path) -> None:
-    td3, ddpg = plotting.load_runs(RESULTS / "td3"), plotting.load_runs(RESULTS / "ddpg")
+    td3, ddpg = run_folders.load_runs(RESULTS / "td3"), run_folders.load_runs(RESULTS / "ddpg")
     tables = [analysis.interval_table({"DDPG": ddpg, "TD3": td3}, step=300_000),
               analysis.improvement_table([("TD3 over DDPG", td3, ddpg, False), ("TD3 over itself", td3, td3, True)],
                                          step=300_000)]

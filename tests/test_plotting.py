@@ -18,7 +18,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from hw4lib import TD3Config, TrainConfig, load_run, train  # noqa: E402
-from hw4lib import plotting  # noqa: E402
+from hw4lib import analysis, plotting, tables  # noqa: E402
+from hw4lib import runs as run_folders  # noqa: E402
 
 SEEDS = (3, 10)  # "seed10" sorts before "seed3" by name: load_runs must sort by seed
 
@@ -35,7 +36,7 @@ def run_root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def runs(run_root):
-    return plotting.load_runs(run_root)
+    return run_folders.load_runs(run_root)
 
 
 @pytest.fixture(autouse=True)
@@ -61,14 +62,14 @@ def with_evaluations(run, **columns):
 def test_load_runs_sorted_by_seed_and_empty_for_missing_root(run_root, runs, tmp_path) -> None:
     assert [r.train_config.seed for r in runs] == list(SEEDS)
     assert [r.run_dir.name for r in runs] == [f"seed{s}" for s in SEEDS]
-    assert plotting.load_runs(tmp_path / "nothing") == []
-    assert [r.run_dir for r in plotting.load_runs(run_root / "seed3")] == [run_root / "seed3"]
+    assert run_folders.load_runs(tmp_path / "nothing") == []
+    assert [r.run_dir for r in run_folders.load_runs(run_root / "seed3")] == [run_root / "seed3"]
 
 
 def test_bootstrap_band_contains_mean_and_shrinks_with_more_seeds(runs) -> None:
     rng = np.random.default_rng(1)
-    two = plotting.evaluation_summary(runs, rng=rng)
-    six = plotting.evaluation_summary(list(runs) * 3, rng=rng)
+    two = analysis.evaluation_summary(runs, rng=rng)
+    six = analysis.evaluation_summary(list(runs) * 3, rng=rng)
     for summary in (two, six):
         assert np.all(summary["low"] <= summary["mean"]) and np.all(summary["mean"] <= summary["high"])
     np.testing.assert_allclose(two["mean"], six["mean"])
@@ -77,17 +78,17 @@ def test_bootstrap_band_contains_mean_and_shrinks_with_more_seeds(runs) -> None:
     width2, width6 = two["high"] - two["low"], six["high"] - six["low"]
     assert np.all(width6[differ] < width2[differ])
 
-    identical = plotting.evaluation_summary([runs[0]] * 4)
+    identical = analysis.evaluation_summary([runs[0]] * 4)
     np.testing.assert_allclose(identical["low"], identical["high"])
     np.testing.assert_allclose(identical["mean"], runs[0].evaluations["mean_return"])
 
-    mean, low, high = plotting.bootstrap_band(np.array([[1.0], [2.0], [3.0], [10.0]]), rng=np.random.default_rng(0))
+    mean, low, high = analysis.bootstrap_band(np.array([[1.0], [2.0], [3.0], [10.0]]), rng=np.random.default_rng(0))
     assert low[0] < mean[0] == 4.0 < high[0]
 
 
 def test_evaluation_band_is_drawn_and_a_shorter_run_uses_the_seeds_it_has(runs) -> None:
     ax = plotting.plot_evaluations(runs, label="TD3")
-    summary = plotting.evaluation_summary(runs)  # same default generator: same band
+    summary = analysis.evaluation_summary(runs)  # same default generator: same band
     (mean_line,) = [line for line in ax.lines if line.get_gid() == "evaluation-mean"]
     np.testing.assert_allclose(mean_line.get_xdata(), [100, 200, 300, 400])
     np.testing.assert_allclose(mean_line.get_ydata(), np.mean([r.evaluations["mean_return"] for r in runs], axis=0))
@@ -97,7 +98,7 @@ def test_evaluation_band_is_drawn_and_a_shorter_run_uses_the_seeds_it_has(runs) 
         assert np.isclose(ys, low).any() and np.isclose(ys, high).any()
 
     short = with_evaluations(runs[1], **{k: v[:2] for k, v in runs[1].evaluations.items()})
-    partial = plotting.evaluation_summary([runs[0], short])
+    partial = analysis.evaluation_summary([runs[0], short])
     np.testing.assert_array_equal(partial["seeds"], [2, 2, 1, 1])
     np.testing.assert_allclose(partial["mean"][2:], runs[0].evaluations["mean_return"][2:])
     np.testing.assert_allclose(partial["low"][2:], partial["high"][2:])  # one seed: no spread to show
@@ -152,13 +153,13 @@ def test_training_plot_has_a_thin_line_per_seed_and_the_mean(runs, run_root) -> 
     np.testing.assert_allclose(mean_line.get_xdata(), np.arange(1, len(returns[0]) + 1))
     np.testing.assert_allclose(mean_line.get_ydata(), [(returns[0][0] + returns[1][0]) / 2, *returns[0][1:]])
 
-    smoothed = plotting.moving_average(np.array([1.0, 3.0, 5.0, 7.0]), 2)
+    smoothed = analysis.moving_average(np.array([1.0, 3.0, 5.0, 7.0]), 2)
     np.testing.assert_allclose(smoothed, [1.0, 2.0, 4.0, 6.0])
 
 
 def test_results_table_numbers_are_the_csv_values(runs, run_root) -> None:
-    reached = plotting.results_table(runs, threshold=-1e6)  # below every return
-    missed = plotting.results_table(runs, threshold=1.0)    # Pendulum's returns are <= 0
+    reached = analysis.results_table(runs, threshold=-1e6)  # below every return
+    missed = analysis.results_table(runs, threshold=1.0)    # Pendulum's returns are <= 0
     assert len(reached) == len(missed) == len(SEEDS) + 1
     for k, seed in enumerate(SEEDS):
         folder = run_root / f"seed{seed}"
@@ -186,24 +187,24 @@ def test_results_table_numbers_are_the_csv_values(runs, run_root) -> None:
     assert summary["final_return"] == pytest.approx((np.mean(finals), np.std(finals, ddof=1)))
     assert missed[-1]["reached"] == "0/2" and missed[-1]["steps_to_threshold"] is None
 
-    markdown = plotting.table_markdown(missed)
+    markdown = tables.table_markdown(missed)
     lines = markdown.splitlines()
     assert lines[0].startswith("| seed |") and "≥ 1" in lines[0] and set(lines[1]) <= set("|-")
     assert len(lines) == 2 + len(SEEDS) + 1
     assert lines[2].startswith("| 3 |") and lines[3].startswith("| 10 |")
     assert "not reached" in lines[2] and "0/2" in lines[-1]
     assert f"{missed[0]['final_return']:.1f}" in lines[2]
-    assert "100" in plotting.table_markdown(reached).splitlines()[2]  # steps to threshold: the first evaluation
+    assert "100" in tables.table_markdown(reached).splitlines()[2]  # steps to threshold: the first evaluation
 
 
 def test_markdown_and_latex_reprs(runs, tmp_path) -> None:
-    table = plotting.display_table(plotting.results_table(runs, threshold=-1e6))
+    table = tables.display_table(analysis.results_table(runs, threshold=-1e6))
     assert table._repr_markdown_().startswith("| seed |")
     latex = table._repr_latex_()
     assert r"\begin{tabular}" in latex and r"\end{tabular}" in latex and r"$\pm$" in latex
     assert latex.count(r" \\") == 1 + len(SEEDS) + 1  # header, seeds, summary
 
-    hyper = plotting.hyperparameter_table(runs[0])
+    hyper = tables.hyperparameter_table(runs[0])
     assert isinstance(hyper, str) and hyper == hyper._repr_markdown_()
     for field, symbol in (("gamma", "γ"), ("tau", "τ"), ("actor_lr", "λ"), ("critic_lr", "η"),
                           ("exploration_noise", "σ"), ("buffer_size", "N"), ("batch_size", "M"),
@@ -230,32 +231,32 @@ def test_markdown_and_latex_reprs(runs, tmp_path) -> None:
 def test_up_to_and_window_mean_cut_the_run_at_a_step(runs) -> None:
     run = runs[0]
     cut = int(run.evaluations["step"][1])  # keep the first two evaluations
-    early = plotting.up_to(run, cut)
+    early = run_folders.up_to(run, cut)
     assert early.evaluations["step"].tolist() == run.evaluations["step"][:2].tolist()
     assert len(early.evaluations["returns"]) == 2
     assert early.episodes["step"].max() <= cut
     assert len(early.episodes["step"]) == int((run.episodes["step"] <= cut).sum())
     expected = float(np.mean(run.evaluations["mean_return"][:2]))
-    assert plotting.window_mean(run, cut, evaluations=3) == pytest.approx(expected)
-    assert plotting.window_mean(run, cut, evaluations=1) == pytest.approx(run.evaluations["mean_return"][1])
+    assert analysis.window_mean(run, cut, evaluations=3) == pytest.approx(expected)
+    assert analysis.window_mean(run, cut, evaluations=1) == pytest.approx(run.evaluations["mean_return"][1])
     with pytest.raises(ValueError, match="no evaluation at or before step 0"):
-        plotting.window_mean(run, 0)
+        analysis.window_mean(run, 0)
     # the steps and wall time trained are those of the cut run, not of metadata.json's whole run
-    steps, wall = plotting.trained_so_far(early)
-    assert steps == cut < plotting.trained_so_far(run)[0]
+    steps, wall = run_folders.trained_so_far(early)
+    assert steps == cut < run_folders.trained_so_far(run)[0]
     kept = (early.episodes["wall_time"][-1], early.evaluations["wall_time"][-1])  # rows up to the cut
-    assert wall == pytest.approx(max(map(float, kept))) and wall < plotting.trained_so_far(run)[1]
-    row = plotting.results_table([early])[0]
+    assert wall == pytest.approx(max(map(float, kept))) and wall < run_folders.trained_so_far(run)[1]
+    row = analysis.results_table([early])[0]
     assert (row["final_step"], row["total_steps"]) == (cut, cut)
-    assert plotting.up_to(run, 10**9).metadata == run.metadata  # past the end: the run as it is
+    assert run_folders.up_to(run, 10**9).metadata == run.metadata  # past the end: the run as it is
 
 
 def test_config_difference_names_only_the_changed_fields(runs) -> None:
     run = runs[0]
     arm = dataclasses.replace(run, agent_config=dataclasses.replace(run.agent_config, behavior_actor="online",
                                                                     learning_starts=0))
-    assert plotting.config_difference(run, run) == {}
-    assert plotting.config_difference(run, arm) == {"behavior_actor": ("target", "online"),
+    assert analysis.differences(run.agent_config, run.agent_config) == {}
+    assert analysis.differences(run.agent_config, arm.agent_config) == {"behavior_actor": ("target", "online"),
                                                     "learning_starts": (run.agent_config.learning_starts, 0)}
 
 
@@ -286,7 +287,7 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
     config = json.loads((arm_dir / "seed10" / "config.json").read_text())
     (arm_dir / "seed10" / "config.json").write_text(json.dumps({**config, "train": {**config["train"], "seed": 10}}))
 
-    (ablation,) = plotting.ablations(runs, tmp_path / "ablations")
+    (ablation,) = analysis.ablations(runs, tmp_path / "ablations")
     assert ablation.name == "td3-online" and ablation.seeds == [3]
     assert ablation.changed == {"behavior_actor": ("target", "online")}
     assert ablation.budget_steps == 200
@@ -300,16 +301,16 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
     assert f"| mean ± std | {reference[0]:.1f} | {arm[0]:.1f} | +10.0 |" in table  # one seed: no std
     assert "up to step 200, per seed" in table and r"behavior\_actor=online" in table.latex
     assert plotting.plot_ablation(ablation).get_title() == "TD3 ablation td3-online: first 200 steps"
-    assert plotting.ablations(runs, tmp_path / "missing") == []
+    assert analysis.ablations(runs, tmp_path / "missing") == []
 
     # at a chosen step: both sides cut there, and only the seeds of both that have reached it
-    (at_100,) = plotting.ablations(runs, tmp_path / "ablations", at_step=100)
+    (at_100,) = analysis.ablations(runs, tmp_path / "ablations", at_step=100)
     assert at_100.budget_steps == 100 and at_100.seeds == [3]
     assert at_100.reference[0].evaluations["step"].max() == at_100.arm[0].evaluations["step"].max() == 100
-    assert plotting.ablations(runs, tmp_path / "ablations", at_step=300) == []  # the arm stopped at 200
-    short_reference = [plotting.up_to(run, 150) for run in runs]
-    assert plotting.ablations(short_reference, tmp_path / "ablations", at_step=200) == []
-    assert plotting.ablations(short_reference, tmp_path / "ablations", at_step=100)[0].seeds == [3]
+    assert analysis.ablations(runs, tmp_path / "ablations", at_step=300) == []  # the arm stopped at 200
+    short_reference = [run_folders.up_to(run, 150) for run in runs]
+    assert analysis.ablations(short_reference, tmp_path / "ablations", at_step=200) == []
+    assert analysis.ablations(short_reference, tmp_path / "ablations", at_step=100)[0].seeds == [3]
 
 
 def test_evaluation_spread_counts_the_evaluations_of_the_last_steps(runs) -> None:
@@ -317,9 +318,45 @@ def test_evaluation_spread_counts_the_evaluations_of_the_last_steps(runs) -> Non
     a = with_evaluations(runs[0], mean_return=np.array([5.0, 1.0, 2.0, 6.0]))
     b = with_evaluations(runs[1], mean_return=np.array([9.0, 9.0, 9.0, 3.0]))
     assert a.evaluations["step"].tolist() == [100, 200, 300, 400]
-    table = plotting.evaluation_spread([a, b], last_steps=250, threshold=5.0)
+    table = analysis.evaluation_spread([a, b], last_steps=250, threshold=5.0)
     lines = str(table).splitlines()
     assert lines[2] == "| 3 | 150–400 | 3 | 3.0 | 2.6 | 1.0 | 6.0 | 1/3 |"  # std of 1, 2, 6 is sqrt(7)
     assert lines[3] == "| 10 | 150–400 | 3 | 7.0 | 3.5 | 3.0 | 9.0 | 2/3 |"
     assert lines[4] == "| all seeds |  | 6 | 5.0 | 3.5 | 1.0 | 9.0 | 3/6 |"  # sqrt(62 / 5)
     assert r"\hline" in table.latex and r"$\geq$ 5" in table.latex
+
+
+def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are_of_another(
+        run_root, monkeypatch, capsys) -> None:
+    from hw4lib import notebook
+
+    shown = []
+    monkeypatch.setattr("IPython.display.display", shown.append)
+    monkeypatch.setenv("HW4_RESULTS", str(run_root.parent))
+    monkeypatch.delenv("HW4_TRAIN_STEPS", raising=False)
+    found = notebook.load_or_train("td3", "Pendulum-v1", other="ddpg")
+    assert [run.train_config.seed for run in found.runs] == list(SEEDS) and found.source == run_root.parent
+    assert found.others == []
+    out = capsys.readouterr().out
+    assert "loaded 2 run(s)" in out and "nothing is trained here" in out and "DDPG runs for the comparisons: 0" in out
+    (table,) = shown
+    assert "| seed3 | 3 | complete | 400/400 |" in str(table).replace(f"{run_root}/", "")
+
+    # runs of another env are not used: the notebook trains instead, and says why (the training is stubbed)
+    trained = []
+    monkeypatch.setattr("hw4lib.training.train", lambda agent, cfg, folder, **kw: trained.append((agent, cfg, folder)))
+    monkeypatch.setattr("hw4lib.runs.load_run", lambda folder: next(r for r in found.runs))
+    notebook.load_or_train("td3", "Hopper-v5")
+    out = capsys.readouterr().out
+    assert "are of Pendulum-v1, not Hopper-v5" in out and "Training 20,000 steps per seed" in out
+    ((agent, cfg, folder),) = trained
+    assert agent == TD3Config() and (cfg.env_id, cfg.total_steps, cfg.seed, cfg.eval_every) == ("Hopper-v5", 20_000, 0,
+                                                                                                  5000)
+    assert folder.parts[-3:] == ("notebook-runs", "td3", "seed0")
+
+
+def test_shown_path_is_relative_to_the_checkout_inside_it_and_unchanged_outside(tmp_path) -> None:
+    from hw4lib import notebook
+
+    assert notebook.shown_path(notebook.ROOT / "results" / "td3") == "results/td3"
+    assert notebook.shown_path(tmp_path) == str(tmp_path)

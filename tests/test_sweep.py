@@ -334,7 +334,7 @@ def test_cuda_run_trains_records_its_card_and_refuses_to_resume_on_cpu(tmp_path)
 
 
 def test_summary_of_a_sweep_folder_pairs_its_arms_by_the_grid_kept_in_them(local_sweep, tmp_path, capsys):
-    from hw4lib import plotting
+    from hw4lib import analysis
 
     grid = (GRID.replace("[arms.td3]", "[arms.reference]").replace("[arms.td3-online]", "[arms.online]")
             .replace('folder = "ablations/td3-online"\n', ""))
@@ -344,7 +344,7 @@ def test_summary_of_a_sweep_folder_pairs_its_arms_by_the_grid_kept_in_them(local
         (moved / arm / "sweep-grid.toml").write_text(grid)
     assert main(["summary", str(moved), "--figure", str(tmp_path / "f.png")]) == 0
     out = capsys.readouterr().out
-    expected = plotting.ablations(plotting.load_runs(local_sweep / "td3"), local_sweep / "ablations")[0]
+    expected = analysis.ablations(runs.load_runs(local_sweep / "td3"), local_sweep / "ablations")[0]
     assert expected.name == "td3-online"
     rows = [line for line in str(expected.table()).splitlines() if line.startswith(("| 0 |", "| 1 |", "| mean"))]
     assert len(rows) == 3 and all(row in out for row in rows)  # the same pairs, found through the kept grid

@@ -178,7 +178,7 @@ def test_runs_from_before_flushing_read_as_unflushed_and_can_switch_it_on(tmp_pa
 def test_value_estimates_pair_each_state_with_its_discounted_return():
     from hw4lib.agents import make_agent
     from hw4lib.envs import env_spec, make_env
-    from hw4lib.training import value_estimates
+    from hw4lib.analysis import value_estimates
 
     env = make_env("tests.fake_envs:Hw4Constant-v0")  # reward 1 per step, truncated after 5 steps
     agent = make_agent(env_spec(env, "tests.fake_envs:Hw4Constant-v0"), DDPGConfig(**TINY), seed=0)

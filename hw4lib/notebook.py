@@ -1,0 +1,233 @@
+"""What the Hopper notebooks (02 DDPG, 03 TD3) share, so that they hold only text, calls and figures:
+the env and rendering setup, loading the runs (or training a short budget when there are none), the
+hyperparameter table, the collapse measurements and the video of the trained policy.
+
+Environment variables, read here and nowhere else: ``HW4_ENV`` (default Hopper-v5), ``HW4_RESULTS``
+(default the checkout's ``results/``), ``HW4_TRAIN_STEPS`` and ``HW4_TRAIN_SEEDS`` (train here instead
+of loading; runs go to ``build/notebook-runs``).
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import textwrap
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]  # the checkout
+DEFAULT_STEPS = 20_000  # what a notebook trains when there are no runs: far too few for Hopper to learn
+
+
+class Listing(str):
+    """Python source for a notebook: a fenced code block in Jupyter, in the PDF a listing in the report's
+    monospace font at \\small that wraps a line longer than the text width at a space (never inside an
+    identifier), the continuation indented under it."""
+
+    def _repr_markdown_(self) -> str:
+        return f"```python\n{self}\n```"
+
+    def _repr_latex_(self) -> str:
+        # plain Verbatim: no command characters, so the code needs no escaping
+        return ("\\begin{Verbatim}[fontsize=\\small, breaklines=true, breakanywhere=false, breakautoindent=true]\n"
+                + str(self) + "\n\\end{Verbatim}")
+
+    def _repr_pretty_(self, printer: Any, cycle: bool) -> None:
+        printer.text(str(self))
+
+
+def source_listing(*functions: Any) -> Listing:
+    """The source of ``functions`` (methods included), dedented, one blank line between them."""
+    return Listing("\n\n".join(textwrap.dedent(inspect.getsource(f)).rstrip() for f in functions))
+
+
+def shown_path(path: str | Path, root: str | Path | None = None) -> str:
+    """``path`` as a reader should see it: relative to the project checkout (``root``) when it lies inside
+    it, else as given. The PDF and the executed notebooks never show where the checkout happens to be."""
+    try:
+        return Path(path).resolve().relative_to(Path(root or ROOT).resolve()).as_posix() or "."
+    except ValueError:
+        return str(path)
+
+
+@dataclass(frozen=True)
+class Setup:
+    env_id: str
+    hopper: bool         # Hopper-v5: the TD3 paper's reference points and the Hopper facts apply
+    mujoco: bool         # a MuJoCo env, which hw4lib.render can film
+    backend: str | None  # the offscreen GL backend; None: no video here
+    started: float       # time.perf_counter() at setup
+
+    def seconds(self) -> float:
+        """Since setup: the notebook's execution time, for the build log."""
+        return time.perf_counter() - self.started
+
+
+def setup() -> Setup:
+    """The env (``HW4_ENV``) and, for a MuJoCo env, the offscreen rendering backend. MuJoCo binds its
+    OpenGL backend when it is first imported, so call this before anything makes an env."""
+    from . import render
+    from .envs import is_mujoco
+
+    started = time.perf_counter()
+    env_id = os.environ.get("HW4_ENV", "").strip() or "Hopper-v5"
+    mujoco, backend = is_mujoco(env_id), None
+    if mujoco:
+        try:
+            backend = render.select_backend()
+            print(f"offscreen rendering backend: {backend}")
+        except render.RenderBackendError as err:
+            print(f"no video in this notebook: {err}")
+    else:
+        print(f"{env_id} is not a MuJoCo env: no video")
+    return Setup(env_id, env_id == "Hopper-v5", mujoco, backend, started)
+
+
+def describe_env(env_id: str) -> None:
+    """The spaces, the time limit and, for Hopper, the reward and the healthy ranges."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    print("env:              ", env_id)
+    print("observation space:", env.observation_space)
+    print("action space:     ", env.action_space)
+    print("truncation after: ", env.spec.max_episode_steps, "steps")
+    if env_id == "Hopper-v5":
+        hopper = env.unwrapped
+        print(f"reward per step:   {hopper._healthy_reward} (healthy) + {hopper._forward_reward_weight} * x-velocity"
+              f" - {hopper._ctrl_cost_weight} * ||a||^2")
+        print("healthy ranges:    z", hopper._healthy_z_range, "angle", hopper._healthy_angle_range,
+              "other states", hopper._healthy_state_range)
+    env.close()
+
+
+@dataclass
+class Runs:
+    runs: list           # the algorithm's runs of the env
+    source: Path         # the folder they came from: results/, or build/notebook-runs when trained here
+    others: list         # the other algorithm's runs in the same folder (for the comparisons)
+
+
+def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
+    """The runs of ``algo`` on ``env_id`` from ``HW4_RESULTS`` (default ``results/``); with none, or with
+    ``HW4_TRAIN_STEPS`` set, ``HW4_TRAIN_SEEDS`` seeds (default 1) of the shipped defaults trained here for
+    ``HW4_TRAIN_STEPS`` (default 20,000) steps. Shows which runs it found in a table."""
+    from IPython.display import display
+
+    from . import sweep, training
+    from .config import AGENT_CONFIGS, TrainConfig
+    from .runs import load_run, load_runs, trained_so_far
+    from .tables import make_table
+
+    results = Path(os.environ.get("HW4_RESULTS", ROOT / "results"))
+    here = ROOT / "build" / "notebook-runs"
+    here = here if env_id == "Hopper-v5" else here / env_id.replace(":", "_").replace("/", "_")
+    budget = os.environ.get("HW4_TRAIN_STEPS", "").strip()
+    found = [] if budget else load_runs(results / algo)
+    runs = [run for run in found if run.train_config.env_id == env_id]
+    source = results if runs else here
+    if runs:
+        print(f"loaded {len(runs)} run(s) from {shown_path(results / algo)} ({env_id}; nothing is trained here)")
+    else:
+        if found:
+            print(f"the runs in {shown_path(results / algo)} are of {found[0].train_config.env_id}, not {env_id}")
+        if not budget:
+            print(f"No runs of {env_id} in {shown_path(results / algo)}: produce them with `make train`,\n"
+                  f"or set HW4_TRAIN_STEPS. Training {DEFAULT_STEPS:,} steps per seed\n"
+                  "here instead, far too few for Hopper to learn.")
+        steps, n_seeds = int(budget or DEFAULT_STEPS), int(os.environ.get("HW4_TRAIN_SEEDS", "1"))
+        every = min(TrainConfig().eval_every, max(1, steps // 4))  # a short budget still gets a few evaluations
+        train_config = TrainConfig(env_id=env_id, total_steps=steps, eval_every=every)
+        print(f"training {algo.upper()}: {n_seeds} seed(s) x {steps:,} steps of {env_id}, "
+              f"evaluation every {every:,} steps, into {shown_path(here / algo)}")
+        if n_seeds == 1:
+            folders = [sweep.seed_dir(here / algo, 0)]
+            training.train(AGENT_CONFIGS[algo](), replace(train_config, seed=0), folders[0], overwrite=True,
+                           progress=False)
+        else:
+            folders = sweep.train_seeds(AGENT_CONFIGS[algo](), train_config, list(range(n_seeds)), here / algo,
+                                        workers=min(n_seeds, os.cpu_count() or 1), overwrite=True, progress=False)
+        runs = [load_run(folder) for folder in folders]  # the wall times are in their metadata.json
+    listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.metadata.get("status", "?"),
+                f"{trained_so_far(run)[0]:,}/{run.train_config.total_steps:,}", f"{len(run.episodes['episode'])}",
+                f"{len(run.evaluations['step'])}"] for run in runs]
+    running = [run for run in runs if run.metadata.get("status") != "complete"]
+    display(make_table(["run folder", "seed", "status", "env steps", "training episodes", "evaluations"], listing,
+                       caption="" if not running else f"{len(running)} of {len(runs)} run(s) are not complete: the "
+                       "figures and tables show them as far as they got."))
+    others = []
+    if other is not None:
+        others = [run for run in load_runs(source / other) if run.train_config.env_id == env_id]
+        print(f"{other.upper()} runs for the comparisons: {len(others)} in {shown_path(source / other)}")
+    return Runs(runs, source, others)
+
+
+def hyperparameters(runs: list):
+    """The first run's config with the handout's symbols (``tables.hyperparameter_table``), with a note
+    when the runs do not share one config."""
+    from .tables import hyperparameter_table
+
+    if len({(run.agent_config, replace(run.train_config, seed=0)) for run in runs}) > 1:
+        print(f"note: the {len(runs)} runs do not share one config; the table shows the first")
+    return hyperparameter_table(runs[0])
+
+
+def spread(values: np.ndarray) -> str:
+    """mean ± sample std over seeds, with the 95% bootstrap interval of the mean"""
+    from .analysis import bootstrap_ci
+
+    if len(values) < 2:
+        return f"{values.mean():.1f} (one seed)"
+    low, high = bootstrap_ci(values, np.mean)
+    return f"{values.mean():.1f} ± {values.std(ddof=1):.1f} (95% CI of the mean [{low:.1f}, {high:.1f}])"
+
+
+def collapse(runs: list, rows: list[dict]) -> None:
+    """The critics' bias per seed, and which seeds ended below half of their best evaluation."""
+    from IPython.display import display
+
+    from .analysis import value_bias_table
+
+    display(value_bias_table(runs))
+    best = {row["seed"]: row for row in rows[:-1] if row["best_return"] is not None}
+    collapsed = [seed for seed, row in best.items() if row["final_return"] < 0.5 * row["best_return"]]
+    print(f"seeds whose final evaluation is below half of their best: {len(collapsed)}/{len(best)} {collapsed}")
+    for seed, row in best.items():
+        print(f"  seed {seed}: best {row['best_return']:.1f} at step {row['best_step']:,}, "
+              f"final {row['final_return']:.1f}")
+
+
+def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:
+    """The video of the seed with the best final evaluation, from its first evaluation start state (so the
+    filmed return is its last evaluation's first episode), with a line saying which run and weights it is.
+    Returns ``render_run``'s result (None without a video)."""
+    from IPython.display import Markdown, display
+
+    from . import render
+
+    best = max((run for run in runs if len(run.evaluations["step"])),
+               key=lambda run: run.evaluations["mean_return"][-1])
+    last = best.evaluations
+    film = [f"{best.algo.upper()} seed {best.train_config.seed}, the best final evaluation: "
+            f"{last['mean_return'][-1]:.1f} at step {int(last['step'][-1]):,}; its first evaluation episode "
+            f"returned {last['returns'][-1][0]:.1f}."]
+    if best.metadata.get("status") != "complete":
+        film.append(f"The run is still going: the video shows its last checkpoint "
+                    f"(step {int(best.metadata.get('step', 0)):,}), not the weights of that evaluation.")
+    if not setup.mujoco:
+        print(f"no video: {setup.env_id} is not a MuJoCo env (hw4lib.render films MuJoCo envs)")
+    elif setup.backend is None:
+        print("no offscreen OpenGL backend here (the build log says why), so no video")
+    display(Markdown(" ".join(film)))
+    if not setup.mujoco or setup.backend is None:
+        return None
+    out = ROOT / "build" / "videos" / f"{best.algo}-seed{best.train_config.seed}.mp4"
+    result = render.render_run(best.run_dir, out, width=size, height=size)[0]
+    display(Markdown(f"The filmed episode, from the same start state: return {result['return']:.1f} over "
+                     f"{result['length']} steps."))
+    display(render.video_display(result))
+    return result
