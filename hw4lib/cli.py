@@ -372,10 +372,8 @@ def _render(args: argparse.Namespace) -> None:
     for name in ("episodes", "width", "height", "fps"):
         if getattr(args, name) <= 0:
             raise UsageError(f"--{name} must be positive, got {getattr(args, name)}")
-    from .render import render_run  # chooses the GL backend before MuJoCo is imported
-    from .runs import read_train_config
+    from .render import render_run  # refuses a missing or foreign folder before any GL work
 
-    read_train_config(args.run_dir)  # a missing or foreign folder is refused before any GL work
     results = render_run(args.run_dir, args.out, episodes=args.episodes, seed=args.seed, width=args.width,
                          height=args.height, fps=args.fps, backend=args.backend, quality=args.quality)
     for r in results:

@@ -63,7 +63,8 @@ def evaluation_seeds(seed: int, episodes: int) -> list[int]:
 
 def evaluate(agent, env, seeds: list[int]) -> np.ndarray:
     """Deterministic returns of μ(s; θ), one episode per seed, no exploration noise."""
-    return np.array([run_episode(env, deterministic(agent), s).episode_return for s in seeds])
+    policy = deterministic(agent)
+    return np.array([run_episode(env, policy, s).episode_return for s in seeds])
 
 
 def deterministic(agent) -> Policy:
