@@ -91,10 +91,8 @@ def paired_t(arm: ArrayLike, reference: ArrayLike) -> PairedT:
     arm, reference = np.asarray(arm, dtype=float), np.asarray(reference, dtype=float)
     d = arm - reference
     std = float(d.std(ddof=1)) if d.size > 1 else float("nan")
-    if not std > 0:
-        return PairedT(d.size, float(d.mean()), std, float("nan"), float("nan"))
-    result = stats.ttest_rel(arm, reference)
-    return PairedT(d.size, float(d.mean()), std, float(result.statistic), float(result.pvalue))
+    t, p = stats.ttest_rel(arm, reference) if std > 0 else (np.nan, np.nan)
+    return PairedT(d.size, float(d.mean()), std, float(t), float(p))
 
 
 def performance_profile(scores: ArrayLike, taus: ArrayLike, *, confidence: float = 0.95,
@@ -198,21 +196,18 @@ def window_mean(run: Run, last_step: int, evaluations: int = 3) -> float:
     return float(np.mean(ev[-evaluations:]))
 
 
-def runs_at(runs: Sequence[Run], step: int) -> list[Run]:
-    """The runs that reached ``step``, as they stood there: an estimate at a step leaves out a run
-    still short of it (one seed at 30k would pull a 300k IQM down); ``n`` in the tables says how many."""
-    return [up_to(run, step) for run in runs if trained_so_far(run)[0] >= step]
-
-
-def _cut(runs: Sequence[Run], step: int | None) -> list[Run]:
-    """``runs_at`` (None: the runs as they are), those without an evaluation left out."""
-    return [run for run in (runs_at(runs, step) if step is not None else runs) if len(run.evaluations["step"])]
+def runs_at(runs: Sequence[Run], step: int | None) -> list[Run]:
+    """The runs that reached ``step``, as they stood there (None: the runs as they are), those without an
+    evaluation left out: an estimate at a step leaves out a run still short of it (one seed at 30k would
+    pull a 300k IQM down); ``n`` in the tables says how many."""
+    cut = runs if step is None else [up_to(run, step) for run in runs if trained_so_far(run)[0] >= step]
+    return [run for run in cut if len(run.evaluations["step"])]
 
 
 def run_scores(runs: Sequence[Run], step: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(final eval, last three) per run that reached ``step``, as it stood there (None: every run at its end):
     the last deterministic evaluation, and the mean of the last three (``window_mean``)."""
-    cut = _cut(runs, step)
+    cut = runs_at(runs, step)
     return final_returns(cut), np.array([window_mean(run, int(run.evaluations["step"][-1])) for run in cut])
 
 
@@ -404,7 +399,7 @@ def ablations(reference: Sequence[Run], root: str | Path | Sequence[Path], at_st
 
 # ---- tables of interval estimates ----------------------------------------------
 def _steps(runs: Sequence[Run], step: int | None) -> str:
-    last = sorted({int(run.evaluations["step"][-1]) for run in _cut(runs, step)})
+    last = sorted({int(run.evaluations["step"][-1]) for run in runs_at(runs, step)})
     return "–" if not last else f"{last[0]:,}" if len(last) == 1 else f"{last[0]:,}–{last[-1]:,}"
 
 
@@ -444,7 +439,7 @@ def improvement_table(comparisons: Sequence[tuple[str, Sequence[Run], Sequence[R
     header.append("paired X - Y, last three: mean ± std (t, p)")
     cells = []
     for label, x_runs, y_runs, paired in comparisons:
-        x_runs, y_runs = _cut(x_runs, step), _cut(y_runs, step)
+        x_runs, y_runs = runs_at(x_runs, step), runs_at(y_runs, step)
         x, y = run_scores(x_runs), run_scores(y_runs)
         row = [label, f"{_steps(x_runs, None)} / {_steps(y_runs, None)}", f"{len(x[0])} / {len(y[0])}"]
         row += [_interval(*probability_of_improvement(a, b), digits=2) if len(a) and len(b) else "–"

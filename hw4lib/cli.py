@@ -212,7 +212,7 @@ def _summarize(args: argparse.Namespace, groups: dict, reference: str, arm_dirs,
         at = "" if args.at_step is None else f", at step {args.at_step:,}"
         print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''}{at})\n")
         shown = runs if args.at_step is None else [up_to(run, args.at_step) for run in runs]
-        print(tables.table_markdown(analysis.results_table(shown, threshold=args.threshold)))
+        print(tables.display_table(analysis.results_table(shown, threshold=args.threshold)))
         print()
         for ablation in analysis.ablations(runs, arm_dirs, at_step=args.at_step):
             print(f"{ablation.table()}\n")

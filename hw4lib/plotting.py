@@ -125,7 +125,6 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
     """
     _require(runs)
     ax = _axes(ax)
-    rng = rng if rng is not None else np.random.default_rng(0)
     summary = evaluation_summary(runs, confidence=confidence, n_boot=n_boot, rng=rng)
     previous = [line for line in ax.lines if line.get_gid() == _EVAL_MEAN_GID]
     color = color or f"C{len(previous)}"

@@ -1,5 +1,6 @@
 """The command line: a real run, and bad input refused in one line with nothing written."""
 
+import re
 import shutil
 import subprocess
 import sys
@@ -202,14 +203,14 @@ def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_p
 
     assert main(["summary", str(root)]) == 0
     out = capsys.readouterr().out
-    assert "### TD3 (1 seed)" in out and "| seed | last eval step | final eval return" in out
+    assert "### TD3 (1 seed)" in out and "| seed | final eval return, at step |" in out
     assert "Ablation td3-online: mean of the last three deterministic evaluations up to step 400" in out
     assert "| mean ± std |" in out and out.count("| +0.0 |") == 2  # the same files on both sides: seed, mean
     assert (root / "hopper.png").stat().st_size > 0
     assert main(["summary", str(root), "--at-step", "200"]) == 0
     out = capsys.readouterr().out
     assert "### TD3 (1 seed, at step 200)" in out
-    assert "| 0 | 200 |" in out  # the evaluation at step 200 is the last one of the cut run
+    assert re.search(r"^\| 0 \| -?[0-9.]+ at 0\.2k \|", out, re.M)  # the cut run's last evaluation: step 200
     assert "Ablation td3-online: mean of the last three deterministic evaluations up to step 200," in out
     assert main(["summary", str(root), "--at-step", "500"]) == 0  # past the arm's end: no ablation table
     assert "Ablation" not in capsys.readouterr().out

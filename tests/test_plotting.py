@@ -187,14 +187,16 @@ def test_results_table_numbers_are_the_csv_values(runs, run_root) -> None:
     assert summary["final_return"] == pytest.approx((np.mean(finals), np.std(finals, ddof=1)))
     assert missed[-1]["reached"] == "0/2" and missed[-1]["steps_to_threshold"] is None
 
-    markdown = tables.table_markdown(missed)
+    markdown = str(tables.display_table(missed))
     lines = markdown.splitlines()
-    assert lines[0].startswith("| seed |") and "≥ 1" in lines[0] and set(lines[1]) <= set("|-")
-    assert len(lines) == 2 + len(SEEDS) + 1
+    assert lines[0].startswith("| seed |") and "≥ 1:" in lines[0] and set(lines[1]) <= set("|-")
+    assert lines[2 + len(SEEDS) + 2] == ""  # header, seeds, mean and std rows, then the caption
     assert lines[2].startswith("| 3 |") and lines[3].startswith("| 10 |")
-    assert "not reached" in lines[2] and "0/2" in lines[-1]
-    assert f"{missed[0]['final_return']:.1f}" in lines[2]
-    assert "100" in tables.table_markdown(reached).splitlines()[2]  # steps to threshold: the first evaluation
+    assert "not reached" in lines[2] and "not reached (0/2)" in lines[4] and lines[5].startswith("| ± std |")
+    assert f"| {missed[0]['final_return']:.1f} |" in lines[2]  # one last-evaluation step: in the caption
+    assert "Every seed: last evaluation at step 400; 400 steps trained." in markdown
+    first = tables.display_table(reached).splitlines()[2].split(" | ")[4]
+    assert first.startswith("0.1k, ")  # steps to threshold: the first evaluation's, 100
 
 
 def test_markdown_and_latex_reprs(runs, tmp_path) -> None:
@@ -202,7 +204,8 @@ def test_markdown_and_latex_reprs(runs, tmp_path) -> None:
     assert table._repr_markdown_().startswith("| seed |")
     latex = table._repr_latex_()
     assert r"\begin{tabular}" in latex and r"\end{tabular}" in latex and r"$\pm$" in latex
-    assert latex.count(r" \\") == 1 + len(SEEDS) + 1  # header, seeds, summary
+    assert latex.count(r" \\") == 1 + len(SEEDS) + 2  # header, seeds, mean and std
+    assert "~at~" in latex and r"$\pm$~std" in latex  # a value and its step on one line
 
     hyper = tables.hyperparameter_table(runs[0])
     assert isinstance(hyper, str) and hyper == hyper._repr_markdown_()
