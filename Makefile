@@ -45,13 +45,15 @@ system-deps:
 report: $(STAMP) system-deps
 	$(PY) -m hw4lib report $(REPORT_FLAGS)
 
-# Reference runs: shipped defaults, SEEDS in parallel on WORKERS processes.
+# Reference runs: shipped defaults, SEEDS in parallel on WORKERS processes, except that TD3's
+# exploring actor is pinned to the handout's target actor, as results/td3 was trained (TD3's default
+# became the online actor by the ten-pair ablation; those runs are results/ablations/td3-online).
 SEEDS   ?= 0 1 2 3 4
 WORKERS ?= 2
 STEPS   ?= 300000
 train: $(STAMP)
 	$(PY) -m hw4lib train --algo td3 --env Hopper-v5 --total-steps $(STEPS) --seeds $(SEEDS) \
-	  --workers $(WORKERS) --resume --run-dir results/td3
+	  --behavior-actor target --workers $(WORKERS) --resume --run-dir results/td3
 	$(PY) -m hw4lib train --algo ddpg --env Hopper-v5 --total-steps $(STEPS) --seeds $(SEEDS) \
 	  --workers $(WORKERS) --resume --run-dir results/ddpg
 

@@ -43,11 +43,14 @@ def _boolean(text: str) -> bool:
 
 def _add_config_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[str, ...] = ()) -> None:
     group = parser.add_argument_group(cls.__name__, cls.__doc__)
+    ddpg = {name: default for name, (default, _) in field_help(DDPGConfig).items()} if cls is TD3Config else {}
     for name, (default, help_text) in field_help(cls).items():
         if name in skip:
             continue
         kind, extra = _flag_type(cls, name)
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
+        if name in ddpg and ddpg[name] != default:  # one flag, two algorithms' defaults
+            shown = f"{shown} for TD3, {ddpg[name]} for DDPG"
         flags = ["--" + name.replace("_", "-"), *FLAG_ALIASES.get(name, ())]
         group.add_argument(*flags, dest=name, type=kind, default=None,
                            help=f"{help_text} (default: {shown})", **extra)

@@ -9,6 +9,9 @@ from the handout, each a real switch:
   (the TD3 paper does this; the handout updates from t = 1);
 * ``behavior_actor``: which actor explores. The handout selects
   a_t = Π(μ(s_t; θ_tar) + N(0, σ²)), the DDPG and TD3 papers use μ(s_t; θ).
+  TD3 explores with μ(s_t; θ) by default, as the ten-pair ablation decided by its
+  pre-registered rule (results/README.md, "Ten seeds"); DDPG, not measured, keeps
+  the handout's target actor.
 """
 
 from __future__ import annotations
@@ -100,6 +103,9 @@ class DDPGConfig:
 class TD3Config(DDPGConfig):
     """Algorithm 2 (TD3): DDPG plus twin critics, target smoothing and a delayed actor."""
 
+    behavior_actor: Literal["target", "online"] = _field(  # the ten-pair ablation's decision (results/README.md)
+        "online",
+        "deviation switch: 'target' explores with μ(s; θ_tar) as the handout, 'online' with μ(s; θ) as the papers")
     target_noise: float = _field(0.2, "target policy smoothing noise σ' (std of ε before clipping)")
     noise_clip: float = _field(0.5, "smoothing noise clip c: ε ~ Π_[-c, c](N(0, σ'² I))")
     policy_delay: int = _field(2, "actor and target networks update when t mod n = 0 (n = policy_delay)")

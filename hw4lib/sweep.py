@@ -15,10 +15,11 @@ the arms; each arm is an algorithm plus config overrides and trains into
     [arms.td3]                          # no overrides: the shipped defaults, the reference
     algo = "td3"
 
-    [arms.td3-online]
+    [arms.td3-target]
     algo = "td3"
-    folder = "ablations/td3-online"     # default: <root>/<arm name>
-    overrides = { behavior_actor = "online" }
+    folder = "ablations/td3-target"     # default: <root>/<arm name>
+    overrides = { behavior_actor = "target" }
+    paired_with = "td3"                 # default: the arm whose overrides are a part of this one's
 
 One engine for every backend: ``local`` is a ``distributed.LocalCluster`` of single-
 threaded worker processes on 127.0.0.1, ``dask`` a client of a running scheduler. A
@@ -55,7 +56,7 @@ GRID_PREFIX = "sweep-"           # <arm folder>/sweep-<file stem>.toml: the grid
 CONNECT_TIMEOUT_S = 10           # an address where no scheduler answers is reported after this long
 POLL_S = 2.0                     # how often the driver reads the run folders
 _TOP_KEYS = {"env", "total_steps", "seeds", "root", "train", "arms"}
-_ARM_KEYS = {"algo", "folder", "overrides"}
+_ARM_KEYS = {"algo", "folder", "overrides", "paired_with"}
 _SET_AT_TOP = {"env_id": "env", "total_steps": "total_steps", "seed": "seeds"}
 
 
@@ -73,6 +74,7 @@ class Arm:
     agent_config: DDPGConfig
     folder: Path
     overrides: dict[str, Any]
+    paired_with: str | None = None   # the reference arm, when the overrides do not say it (see reference_arm)
 
 
 @dataclass(frozen=True)
@@ -177,6 +179,11 @@ def _parse(text: str, sweep_name: str, where: str, resolve_root) -> Sweep:
     for folder in folders:
         if folders.count(folder) > 1:
             raise bad(f"two arms train into the same folder {folder}")
+    for arm in arms:
+        if arm.paired_with is not None and not any(a.name == arm.paired_with and a is not arm and
+                                                   a.agent_config.algo == arm.agent_config.algo for a in arms):
+            raise bad(f"arm '{arm.name}': paired_with = {arm.paired_with!r} names no other "
+                      f"{arm.agent_config.algo} arm of this grid")
     return Sweep(sweep_name, train_config, tuple(seeds), tuple(arms), text)
 
 
@@ -201,12 +208,19 @@ def _arm(name: str, spec: Any, root: Path, bad) -> Arm:
     folder = spec.get("folder", name)
     if not isinstance(folder, str) or not folder.strip():
         raise bad(f"arm '{name}': folder must be a path, got {folder!r}")
-    return Arm(name, config, (root / folder).resolve(), overrides)
+    paired_with = spec.get("paired_with")
+    if paired_with is not None and not isinstance(paired_with, str):
+        raise bad(f"arm '{name}': paired_with must be an arm name, got {paired_with!r}")
+    return Arm(name, config, (root / folder).resolve(), overrides, paired_with)
 
 
 def reference_arm(sweep: Sweep, arm: Arm) -> Arm | None:
-    """The arm ``arm`` is paired with by seed: of the grid's arms of its algorithm whose overrides are a
-    part of its own (the shipped defaults: none), the nearest one; None for a reference itself."""
+    """The arm ``arm`` is paired with by seed: the one its ``paired_with`` names, else of the grid's arms of
+    its algorithm whose overrides are a part of its own (the shipped defaults: none), the nearest one;
+    None for a reference itself."""
+    if arm.paired_with is not None:
+        return next(a for a in sweep.arms if a.name == arm.paired_with)
+
     def items(a: Arm) -> set:
         return {(k, repr(v)) for k, v in a.overrides.items()}
 

@@ -116,9 +116,10 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
     # reads folders, so this checks that it finds the arm, names the change and pairs the seeds)
     arm = results / "ablations" / "td3-online"
     shutil.copytree(results / "td3", arm)
-    config = json.loads((arm / "seed0" / "config.json").read_text())
-    config["agent"]["behavior_actor"] = "online"
-    (arm / "seed0" / "config.json").write_text(json.dumps(config))
+    for folder, actor in ((results / "td3", "target"), (arm, "online")):  # as in results/: target, then online
+        config = json.loads((folder / "seed0" / "config.json").read_text())
+        config["agent"]["behavior_actor"] = actor
+        (folder / "seed0" / "config.json").write_text(json.dumps(config))
 
     nb, _ = execute(NAMES["td3"], {"HW4_TRAIN_STEPS": None, "HW4_RESULTS": str(results)})
     check_executed(nb, "td3", ablations=1)

@@ -27,7 +27,8 @@ SEEDS = (3, 10)  # "seed10" sorts before "seed3" by name: load_runs must sort by
 @pytest.fixture(scope="module")
 def run_root(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("runs") / "td3"
-    agent = TD3Config(hidden_sizes=(16, 16), learning_starts=100, batch_size=32, buffer_size=1000)
+    agent = TD3Config(hidden_sizes=(16, 16), learning_starts=100, batch_size=32, buffer_size=1000,
+                      behavior_actor="target")  # as the reference runs in results/td3
     for seed in SEEDS:
         cfg = TrainConfig(env_id="Pendulum-v1", total_steps=400, seed=seed, eval_every=100, eval_episodes=2)
         train(agent, cfg, root / f"seed{seed}", progress=False)

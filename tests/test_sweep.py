@@ -39,12 +39,13 @@ eval_episodes = 1
 
 [arms.td3]
 algo = "td3"
-overrides = { hidden_sizes = [16, 16], batch_size = 16, learning_starts = 100 }
+overrides = { hidden_sizes = [16, 16], batch_size = 16, learning_starts = 100, behavior_actor = "target" }
 
 [arms.td3-online]
 algo = "td3"
 folder = "ablations/td3-online"
 overrides = { hidden_sizes = [16, 16], batch_size = 16, learning_starts = 100, behavior_actor = "online" }
+paired_with = "td3"
 """
 CELLS = [("td3", 0), ("td3", 1), ("ablations/td3-online", 0), ("ablations/td3-online", 1)]
 
@@ -115,6 +116,8 @@ BAD_FILES = {
     "unknown train field": (GRID.replace("eval_episodes = 1", "eval_episodez = 1"), "'eval_episodez' is not a Train"),
     "unknown algo": (GRID.replace('algo = "td3"', 'algo = "sac"', 1), "algo must be one of ddpg, td3"),
     "same folder": (GRID.replace('folder = "ablations/td3-online"', 'folder = "td3"'), "train into the same folder"),
+    "paired with nothing": (GRID.replace('paired_with = "td3"', 'paired_with = "td4"'),
+                            "paired_with = 'td4' names no other td3 arm of this grid"),
 }
 
 
@@ -170,7 +173,7 @@ def test_sweep_runs_are_identical_to_train_alone(local_sweep, tmp_path):
     from hw4lib import TD3Config, TrainConfig, train
 
     for seed in (1,):
-        train(TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=100),
+        train(TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=100, behavior_actor="target"),
               TrainConfig(env_id="Pendulum-v1", total_steps=1600, seed=seed, checkpoint_every=200, eval_every=400,
                           eval_episodes=1), tmp_path / f"seed{seed}", progress=False)
         for name in (runs.EPISODES, runs.EVALUATIONS):
@@ -337,7 +340,7 @@ def test_summary_of_a_sweep_folder_pairs_its_arms_by_the_grid_kept_in_them(local
     from hw4lib import analysis
 
     grid = (GRID.replace("[arms.td3]", "[arms.reference]").replace("[arms.td3-online]", "[arms.online]")
-            .replace('folder = "ablations/td3-online"\n', ""))
+            .replace('folder = "ablations/td3-online"\n', "").replace('paired_with = "td3"', 'paired_with = "reference"'))
     moved = tmp_path / "elsewhere" / "grid-out"  # another root, other arm names: only the kept grid tells
     for source, arm in (("td3", "reference"), ("ablations/td3-online", "online")):
         shutil.copytree(local_sweep / source, moved / arm, ignore=shutil.ignore_patterns("sweep-*", "*.pt"))
