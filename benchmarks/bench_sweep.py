@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "sweep.json"
 DASK = Path(sys.executable).parent / "dask"
-ARMS = {"td3": {}, "td3-online": {"behavior_actor": "online"}}
+ARMS = {"td3": {"behavior_actor": "target"}, "td3-online": {"behavior_actor": "online"}}
 
 
 def grid(env: str, steps: int, learning_starts: int) -> str:

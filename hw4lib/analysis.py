@@ -354,7 +354,7 @@ class Ablation:
             mean, std = _mean_std(values)
             return f"{mean:{sign}.1f}" + (f" ± {std:.1f}" if len(values) > 1 else "")
 
-        header = ["seed", "reference (defaults)", self.label, "arm - reference"]
+        header = ["seed", "reference", self.label, "arm - reference"]
         cells = [[str(seed), f"{r:.1f}", f"{a:.1f}", f"{d:+.1f}"]
                  for seed, r, a, d in zip(self.seeds, reference, arm, paired)]
         difference, t = spread(paired, "+"), paired_t(arm, reference).t

@@ -199,7 +199,7 @@ def plot_performance_profile(groups: Mapping[str, Sequence[float] | np.ndarray],
 def plot_ablation(ablation: Ablation, ax: Axes | None = None) -> Axes:
     """Both sides' deterministic evaluation curves (mean and 95% band over the shared seeds)."""
     ax = _axes(ax, figsize=(7.5, 4.5))
-    plot_evaluations(ablation.reference, ax=ax, label="reference (defaults)", reference=False)
+    plot_evaluations(ablation.reference, ax=ax, label="reference", reference=False)
     plot_evaluations(ablation.arm, ax=ax, label=ablation.label, reference=False)
     ax.set_title(f"{_algo_name(ablation.arm)} ablation {ablation.name}: first {ablation.budget_steps:,} steps")
     return ax

@@ -128,6 +128,6 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
         "text/plain", "")]
     assert f"loaded 1 run(s) from {results / 'td3'}" in out
     assert "training TD3" not in out
-    assert "| seed | reference (defaults) | behavior_actor=online | arm - reference |" in table
+    assert "| seed | reference | behavior_actor=online | arm - reference |" in table
     assert table.count("| +0.0 |") == 2  # the same files in both arms: paired to zero (seed 0 and the mean)
     assert "ablations without runs here: learning_starts" in out and "hidden_sizes" in out

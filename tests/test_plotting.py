@@ -300,7 +300,7 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
     expected = np.mean(runs[0].evaluations["mean_return"][runs[0].evaluations["step"] <= 200][-3:])
     assert reference[0] == pytest.approx(expected) and arm[0] == pytest.approx(expected + 10.0)
     table = ablation.table()
-    assert "| seed | reference (defaults) | behavior_actor=online | arm - reference |" in table
+    assert "| seed | reference | behavior_actor=online | arm - reference |" in table
     assert f"| 3 | {reference[0]:.1f} | {arm[0]:.1f} | +10.0 |" in table
     assert f"| mean ± std | {reference[0]:.1f} | {arm[0]:.1f} | +10.0 |" in table  # one seed: no std
     assert "up to step 200, per seed" in table and r"behavior\_actor=online" in table.latex
