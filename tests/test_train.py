@@ -118,9 +118,10 @@ def test_existing_run_is_not_overwritten_without_permission(tmp_path):
 
 
 def test_td3_learns_pendulum(tmp_path):
-    # random play scores about -1200; a learned swing-up about -150 to -250
+    # random play scores about -1200; a learned swing-up about -150 to -250. Seed 0 swung up by 7k steps with
+    # the target actor exploring and by 9k with the online one (TD3's default); 12k leaves a margin for other CPUs
     run = train(TD3Config(hidden_sizes=(64, 64), learning_starts=1000, batch_size=128),
-                TrainConfig(env_id="Pendulum-v1", total_steps=8000, eval_every=1000, eval_episodes=5),
+                TrainConfig(env_id="Pendulum-v1", total_steps=12_000, eval_every=1000, eval_episodes=5),
                 tmp_path / "pendulum", progress=False)
     assert run.evaluations["mean_return"][0] < -900
     assert run.evaluations["mean_return"][-1] > -400, run.evaluations["mean_return"]
