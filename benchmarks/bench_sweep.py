@@ -21,7 +21,6 @@ import json
 import os
 import platform
 import shutil
-import signal
 import subprocess
 import sys
 import tempfile
@@ -29,6 +28,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # tests.helpers: the cluster's command lines and the process-group kill
+
+from tests.helpers import dask_scheduler_command, dask_worker_command, stop_group  # noqa: E402
+
 RESULTS = ROOT / "benchmarks" / "results" / "sweep.json"
 DASK = Path(sys.executable).parent / "dask"
 ARMS = {"td3": {"behavior_actor": "target"}, "td3-online": {"behavior_actor": "online"}}
@@ -70,18 +73,15 @@ def timed_dask(work: Path) -> tuple[float, float]:
     procs, log = [], open(work / "cluster.log", "w")
     start = time.perf_counter()
     try:
-        procs.append(subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                                       "--dashboard-address", "127.0.0.1:0", "--scheduler-file",
-                                       str(work / "scheduler.json")], stdout=log, stderr=subprocess.STDOUT,
-                                      start_new_session=True, env=env))
+        procs.append(subprocess.Popen(dask_scheduler_command(DASK, work / "scheduler.json"), stdout=log,
+                                      stderr=subprocess.STDOUT, start_new_session=True, env=env))
         while not (work / "scheduler.json").exists():
             time.sleep(0.05)
         time.sleep(0.1)  # the file is written whole, but give its writer a moment
         address = json.loads((work / "scheduler.json").read_text())["address"]
         for name in ("w0", "w1"):
-            procs.append(subprocess.Popen([str(DASK), "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                                           "--no-dashboard", "--name", name], stdout=log, stderr=subprocess.STDOUT,
-                                          start_new_session=True, env=env, cwd=ROOT))
+            procs.append(subprocess.Popen(dask_worker_command(DASK, address, name), stdout=log,
+                                          stderr=subprocess.STDOUT, start_new_session=True, env=env, cwd=ROOT))
         with Client(address, timeout=30) as client:
             client.wait_for_workers(2, timeout=120)
         startup = time.perf_counter() - start
@@ -90,11 +90,7 @@ def timed_dask(work: Path) -> tuple[float, float]:
         return time.perf_counter() - begin, startup
     finally:
         for proc in procs:
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait()
+            stop_group(proc)
         log.close()
 
 

@@ -7,10 +7,10 @@ Public API::
 
 from .agents import DDPG, TD3, make_agent
 from .config import DDPGConfig, TD3Config, TrainConfig
-from .runs import Run, load_agent, load_run
+from .runs import Run, RunFolder, load_agent, load_run
 from .rollout import evaluate
 from .training import resume, train
 
-__all__ = ["DDPG", "TD3", "DDPGConfig", "TD3Config", "TrainConfig", "Run", "evaluate", "load_agent",
+__all__ = ["DDPG", "TD3", "DDPGConfig", "TD3Config", "TrainConfig", "Run", "RunFolder", "evaluate", "load_agent",
            "load_run", "make_agent", "resume", "train"]
 __version__ = "0.1.0"

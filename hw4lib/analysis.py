@@ -1,5 +1,6 @@
-"""Numbers from run folders: interval estimates over runs, the tables' scores, the ablation pairing, and the
-measurements that run a trained policy again (through ``rollout``). ``plotting`` and ``tables`` only show them.
+"""Numbers from run folders: interval estimates over runs, the tables' scores, arms against their references,
+and the one ``summary`` of a results tree. It returns arrays and dataclasses; ``tables`` formats them,
+``plotting`` draws them, and measurements that run a trained policy again live in ``rollout``.
 
 Few seeds are reported as Agarwal et al. (2021, "Deep RL at the Edge of the Statistical Precipice", the
 rliable library) recommend: the interquartile mean (IQM), 95% percentile bootstrap intervals over runs,
@@ -20,10 +21,7 @@ from numpy.typing import ArrayLike
 from scipy import stats
 
 from .config import differences
-from .envs import make_env
-from .rollout import deterministic, evaluation_seeds, numerics, run_episode
-from .runs import Run, load_agent, load_runs, trained_so_far, up_to
-from .tables import Table, make_table
+from .runs import Run, load_runs, trained_so_far, up_to
 
 BOOTSTRAP_SEED = 0
 BOOTSTRAP_RESAMPLES = 10_000
@@ -42,16 +40,20 @@ def iqm(x: ArrayLike, axis: int | None = None) -> float | np.ndarray:
     return stats.trim_mean(np.asarray(x, dtype=float), 0.25, axis=axis)
 
 
-def bootstrap_ci(x: ArrayLike, statistic: Callable[..., np.ndarray] = iqm, *, confidence: float = 0.95,
-                 n_resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED) -> tuple[float, float]:
-    """Percentile bootstrap interval of ``statistic(x, axis=-1)`` over runs (rliable's interval).
-    Fewer than two runs give (nan, nan): one run says nothing about the spread."""
-    x = np.asarray(x, dtype=float)
-    if x.size < 2:
+def bootstrap_ci(x: ArrayLike | tuple[ArrayLike, ...], statistic: Callable[..., np.ndarray] = iqm, *,
+                 confidence: float = 0.95, n_resamples: int = BOOTSTRAP_RESAMPLES,
+                 seed: int | np.random.Generator = BOOTSTRAP_SEED) -> tuple[Any, Any]:
+    """Percentile bootstrap interval of ``statistic(x, axis=-1)`` over runs (rliable's interval), the one
+    bootstrap of the library. ``x``: one sample, or a tuple of samples each resampled within itself
+    (``statistic(x, y, axis=-1)``). Fewer than two runs in a sample give (nan, nan): one run says nothing
+    about the spread. The bounds are arrays when ``statistic`` returns one."""
+    samples = tuple(np.asarray(s, dtype=float) for s in (x if isinstance(x, tuple) else (x,)))
+    if min(s.size for s in samples) < 2:
         return float("nan"), float("nan")
-    ci = stats.bootstrap((x,), statistic, method="percentile", confidence_level=confidence,
+    ci = stats.bootstrap(samples, statistic, paired=False, method="percentile", confidence_level=confidence,
                          n_resamples=n_resamples, rng=seed, vectorized=True).confidence_interval
-    return float(ci.low), float(ci.high)
+    low, high = np.asarray(ci.low), np.asarray(ci.high)
+    return (float(low), float(high)) if low.ndim == 0 else (low, high)
 
 
 def _improvement(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -67,12 +69,8 @@ def probability_of_improvement(x: ArrayLike, y: ArrayLike, *, confidence: float 
     that resamples X and Y each within itself. Returns (estimate, low, high); nan bounds when a
     side has fewer than two runs. Unlike a mean difference, no single large return dominates it."""
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
-    estimate = float(_improvement(x, y))
-    if min(x.size, y.size) < 2:
-        return estimate, float("nan"), float("nan")
-    ci = stats.bootstrap((x, y), _improvement, paired=False, method="percentile", confidence_level=confidence,
-                         n_resamples=n_resamples, rng=seed, vectorized=True).confidence_interval
-    return estimate, float(ci.low), float(ci.high)
+    low, high = bootstrap_ci((x, y), _improvement, confidence=confidence, n_resamples=n_resamples, seed=seed)
+    return float(_improvement(x, y)), low, high
 
 
 class PairedT(NamedTuple):
@@ -109,9 +107,8 @@ def performance_profile(scores: ArrayLike, taus: ArrayLike, *, confidence: float
     fraction = profile(scores)
     if scores.size < 2:
         return fraction, np.full_like(taus, np.nan), np.full_like(taus, np.nan)
-    ci = stats.bootstrap((scores,), profile, method="percentile", confidence_level=confidence,
-                         n_resamples=n_resamples, rng=seed, vectorized=True).confidence_interval
-    return fraction, np.asarray(ci.low), np.asarray(ci.high)
+    low, high = bootstrap_ci(scores, profile, confidence=confidence, n_resamples=n_resamples, seed=seed)
+    return fraction, low, high
 
 
 def _mean_std(values: np.ndarray) -> tuple[float, float]:
@@ -144,15 +141,13 @@ def moving_average(values: np.ndarray, window: int) -> np.ndarray:
     return (cumsum[idx] - cumsum[lo]) / (idx - lo)
 
 
-def bootstrap_band(values: np.ndarray, *, confidence: float = 0.95, n_boot: int = 2000,
-                   rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean and percentile bootstrap band (``scipy.stats.bootstrap``) over seeds, point by point.
+def bootstrap_band(values: np.ndarray, *, confidence: float = 0.95, n_resamples: int = 2000,
+                   seed: int = BOOTSTRAP_SEED) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and percentile bootstrap band (``bootstrap_ci`` of the mean) over seeds, point by point.
 
     ``values`` is (seeds, points), NaN where a seed has no value; each point resamples the seeds
-    it has, all points drawing from one generator. Returns (mean, low, high), each (points,);
-    one seed gives a band of zero width."""
+    it has. Returns (mean, low, high), each (points,); one seed gives a band of zero width."""
     values = np.atleast_2d(np.asarray(values, dtype=float))
-    rng = rng if rng is not None else np.random.default_rng(0)
     mean, low, high = (np.full(values.shape[1], np.nan) for _ in range(3))
     for j, column in enumerate(values.T):
         column = column[~np.isnan(column)]
@@ -160,15 +155,14 @@ def bootstrap_band(values: np.ndarray, *, confidence: float = 0.95, n_boot: int 
             continue
         mean[j] = low[j] = high[j] = column.mean()
         if len(column) > 1:
-            ci = stats.bootstrap((column,), np.mean, n_resamples=n_boot, confidence_level=confidence,
-                                 method="percentile", rng=rng).confidence_interval
+            lo, hi = bootstrap_ci(column, np.mean, confidence=confidence, n_resamples=n_resamples, seed=seed + j)
             # rounding in the resampled means must not put the mean outside its band
-            low[j], high[j] = min(ci.low, mean[j]), max(ci.high, mean[j])
+            low[j], high[j] = min(lo, mean[j]), max(hi, mean[j])
     return mean, low, high
 
 
-def evaluation_summary(runs: Sequence[Run], *, confidence: float = 0.95, n_boot: int = 2000,
-                       rng: np.random.Generator | None = None) -> dict[str, np.ndarray]:
+def evaluation_summary(runs: Sequence[Run], *, confidence: float = 0.95, n_resamples: int = 2000,
+                       seed: int = BOOTSTRAP_SEED) -> dict[str, np.ndarray]:
     """Per evaluation step: mean over seeds of ``mean_return``, its bootstrap band, and
     how many seeds have that step (a run still going has fewer steps than the others)."""
     steps = np.unique(np.concatenate([np.asarray(r.evaluations["step"], dtype=float) for r in runs]
@@ -177,7 +171,7 @@ def evaluation_summary(runs: Sequence[Run], *, confidence: float = 0.95, n_boot:
     for k, run in enumerate(runs):
         index = np.searchsorted(steps, run.evaluations["step"])
         table[k, index] = run.evaluations["mean_return"]
-    mean, low, high = bootstrap_band(table, confidence=confidence, n_boot=n_boot, rng=rng)
+    mean, low, high = bootstrap_band(table, confidence=confidence, n_resamples=n_resamples, seed=seed)
     return {"step": steps, "mean": mean, "low": low, "high": high, "seeds": np.sum(~np.isnan(table), axis=0)}
 
 
@@ -245,92 +239,47 @@ def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episod
     return rows + [summary]
 
 
-def value_estimates(agent, env, seed: int, gamma: float, margin: int = 500) -> tuple[np.ndarray, np.ndarray]:
-    """Along one deterministic episode from ``env.reset(seed=seed)``: each critic's estimate
-    Q(s_t, μ(s_t; θ); φ_l), shape (K, n), and the discounted return actually obtained from s_t, shape (n,).
+@dataclass(frozen=True)
+class Spread:
+    """The deterministic evaluations of one seed's last env steps (or of all seeds pooled: ``seed`` None)."""
 
-    The gap is the critics' estimation bias (the TD3 paper's Fig. 1). After a truncation the last
-    ``margin`` states are dropped, since the critic rightly counts rewards past the time limit.
-    """
-    episode = run_episode(env, deterministic(agent), seed, keep=True)
-    returns, future = np.zeros(episode.length), 0.0
-    for t in reversed(range(episode.length)):  # G_t = r_t + γ G_{t+1}, G_T = 0 at a terminal state
-        future = episode.rewards[t] + gamma * future
-        returns[t] = future
-    keep = episode.length if episode.terminated else max(episode.length - margin, 0)
-    return agent.q_values(episode.states[:keep], episode.actions[:keep]).reshape(-1, keep), returns[:keep]
+    seed: int | None
+    first_step: int | None       # the window's steps (None for the pooled row)
+    last_step: int | None
+    values: np.ndarray           # the evaluations' mean returns
+    threshold: float
+
+    @property
+    def reached(self) -> int:
+        return int((self.values >= self.threshold).sum())
 
 
-def value_bias_table(runs: Sequence[Run], episodes: int = 3, margin: int = 500) -> Table:
-    """Per seed: the trained critics' estimate Q(s, μ(s)) against the discounted return the policy
-    really obtains from s, averaged over the states of ``episodes`` deterministic episodes (from the
-    run's first evaluation start states, under the run's numerics, so they are its evaluation's
-    episodes). Positive bias: the critic overestimates (the TD3 paper's Fig. 1)."""
+def evaluation_spread(runs: Sequence[Run], last_steps: int = 100_000, threshold: float = 2500.0) -> list[Spread]:
+    """Per seed: the deterministic evaluations of the run's last ``last_steps`` env steps, then all seeds
+    pooled (with more than one run). A final evaluation is one draw from this spread."""
     _require(runs)
-    header = ["seed", "step", "states", "critic estimate", "actual return", "bias", "bias / actual"]
-    cells = []
-    for run in runs:
-        cfg, agent, step = run.train_config, load_agent(run.run_dir), f"{trained_so_far(run)[0]:,}"
-        env = make_env(cfg.env_id)
-        try:
-            with numerics(cfg):
-                pairs = [value_estimates(agent, env, s, run.agent_config.gamma, margin)
-                         for s in evaluation_seeds(cfg.seed, cfg.eval_episodes)[:episodes]]
-        finally:
-            env.close()
-        q = np.concatenate([q for q, _ in pairs], axis=1)
-        actual = np.concatenate([g for _, g in pairs])
-        if actual.size == 0:
-            cells.append([str(cfg.seed), step, "0", "–", "–", "–", "–"])
-            continue
-        estimate = q.mean(axis=1)  # one per critic
-        bias = estimate - actual.mean()
-        cells.append([str(cfg.seed), step, f"{actual.size:,}",
-                      " / ".join(f"{e:.1f}" for e in estimate), f"{actual.mean():.1f}",
-                      " / ".join(f"{b:+.1f}" for b in bias), " / ".join(f"{b / actual.mean():+.0%}" for b in bias)])
-    caption = (f"Mean over the states of {episodes} deterministic episodes per seed (after a time-limit truncation "
-               f"the last {margin} states are left out). Critic estimate: Q(s, μ(s)), one value per critic; "
-               "actual return: the discounted return that followed each state.")
-    return make_table(header, cells, caption=caption)
-
-
-def evaluation_spread(runs: Sequence[Run], last_steps: int = 100_000, threshold: float = 2500.0) -> Table:
-    """Per seed: the deterministic evaluations of the run's last ``last_steps`` env steps (count, mean, std,
-    min, max, how many reached ``threshold``). A final evaluation is one draw from this spread."""
-    _require(runs)
-    header = ["seed", "steps", "evaluations", "mean", "std", "min", "max", f"≥ {threshold:g}"]
-    cells, pooled = [], []
-
-    def row(name: str, steps: str, values: np.ndarray) -> list[str]:
-        if values.size == 0:
-            return [name, steps, "0", "–", "–", "–", "–", "–"]
-        mean, std = _mean_std(values)
-        return [name, steps, str(values.size), f"{mean:.1f}", f"{std:.1f}", f"{values.min():.1f}",
-                f"{values.max():.1f}", f"{int((values >= threshold).sum())}/{values.size}"]
-
+    rows = []
     for run in runs:
         ev, end = run.evaluations, trained_so_far(run)[0]
         values = np.asarray(ev["mean_return"], dtype=float)[np.asarray(ev["step"]) > end - last_steps]
-        pooled.append(values)
-        cells.append(row(str(run.train_config.seed), f"{max(end - last_steps, 0):,}–{end:,}", values))
+        rows.append(Spread(run.train_config.seed, max(end - last_steps, 0), end, values, threshold))
     if len(runs) > 1:
-        cells.append(row("all seeds", "", np.concatenate(pooled)))
-    caption = (f"Deterministic evaluations ({runs[0].train_config.eval_episodes} episodes each) in the last "
-               f"{last_steps:,} env steps of each run; std over those evaluations.")
-    return make_table(header, cells, caption=caption)
+        rows.append(Spread(None, None, None, np.concatenate([r.values for r in rows]), threshold))
+    return rows
 
 
-# ---- ablations: an arm against the reference runs, paired by seed --------------
+# ---- arms: an arm against its reference runs, paired by seed ---------------------
 @dataclass(frozen=True)
 class Ablation:
-    """One arm against the reference runs, on the seeds both have, both cut at the arm's budget, compared
+    """One arm against its reference runs, on the seeds both have, both cut at the arm's budget, compared
     as fixed in advance: per seed, the mean of the last three evaluations up to ``budget_steps``."""
 
-    name: str                                  # the arm's folder name
+    name: str                                  # the arm's name (its folder's)
     changed: dict[str, tuple[Any, Any]]        # agent-config field -> (reference value, arm value)
     budget_steps: int
     reference: list[Run]                       # seed order, cut at budget_steps
     arm: list[Run]
+    reference_name: str = "reference"
 
     @property
     def label(self) -> str:
@@ -345,115 +294,179 @@ class Ablation:
         return tuple(np.array([window_mean(run, self.budget_steps) for run in group])
                      for group in (self.reference, self.arm))
 
-    def table(self) -> Table:
-        """Per seed: each side's score and the seed-paired difference; then mean ± std over seeds."""
+    def paired(self) -> PairedT:
         reference, arm = self.scores()
-        paired = arm - reference
-
-        def spread(values: np.ndarray, sign: str = "") -> str:
-            mean, std = _mean_std(values)
-            return f"{mean:{sign}.1f}" + (f" ± {std:.1f}" if len(values) > 1 else "")
-
-        header = ["seed", "reference", self.label, "arm - reference"]
-        cells = [[str(seed), f"{r:.1f}", f"{a:.1f}", f"{d:+.1f}"]
-                 for seed, r, a, d in zip(self.seeds, reference, arm, paired)]
-        difference, t = spread(paired, "+"), paired_t(arm, reference).t
-        if np.isfinite(t):
-            difference += f" (t = {t:.2f})"
-        cells.append(["mean ± std", spread(reference), spread(arm), difference])
-        caption = (f"Ablation {self.name}: mean of the last three deterministic evaluations up to step "
-                   f"{self.budget_steps:,}, per seed; std over seeds; t: paired t statistic of the differences.")
-        return make_table(header, cells, caption=caption)
+        return paired_t(arm, reference)
 
 
-def ablations(reference: Sequence[Run], root: str | Path | Sequence[Path], at_step: int | None = None
-              ) -> list[Ablation]:
-    """Every arm under ``root`` (one folder of seed runs each; or the arm folders themselves, as a sweep grid
-    names them) of the reference runs' algorithm, at the steps all its seeds have reached, or at ``at_step``
-    on the seeds of arm and reference that reached it (arms without one left out). Seeds without a
-    reference run or an evaluation yet are left out, so the comparison stays paired."""
-    _require(reference)
-
+def ablation(name: str, arm_runs: Sequence[Run], reference: Sequence[Run], at_step: int | None = None,
+             reference_name: str = "reference") -> Ablation | None:
+    """``arm_runs`` against ``reference`` at the steps all the arm's seeds have reached, or at ``at_step`` on
+    the seeds of both that reached it. Seeds without a reference run or an evaluation yet are left out, so
+    the comparison stays paired; None when no seed is left."""
     def reached(run: Run) -> bool:
         return at_step is None or trained_so_far(run)[0] >= at_step
 
     by_seed = {run.train_config.seed: run for run in reference if reached(run)}
-    if isinstance(root, (str, Path)):
-        root = Path(root)
-        arm_dirs = sorted(p for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
-    else:
-        arm_dirs = [Path(p) for p in root]
+    arm = [run for run in arm_runs if run.train_config.seed in by_seed and len(run.evaluations["step"])
+           and reached(run)]
+    if not arm:
+        return None
+    budget = at_step if at_step is not None else min(trained_so_far(run)[0] for run in arm)
+    reference_config = by_seed[arm[0].train_config.seed].agent_config
+    return Ablation(name, differences(reference_config, arm[0].agent_config), budget,
+                    [up_to(by_seed[run.train_config.seed], budget) for run in arm], [up_to(run, budget) for run in arm],
+                    reference_name)
+
+
+def ablations(reference: Sequence[Run], arm_dirs: Sequence[str | Path], at_step: int | None = None,
+              reference_name: str = "reference") -> list[Ablation]:
+    """Each arm folder (of seed runs, as ``grids.pairings`` names them) against ``reference``; arms with no
+    seed to compare left out."""
+    _require(reference)
+    found = [ablation(Path(d).name, load_runs(d), reference, at_step, reference_name) for d in arm_dirs]
+    return [a for a in found if a is not None]
+
+
+# ---- interval estimates and improvements -------------------------------------------
+@dataclass(frozen=True)
+class Estimate:
+    """A point estimate with its 95% percentile bootstrap interval (nan bounds: under two runs)."""
+
+    point: float
+    low: float
+    high: float
+
+
+@dataclass(frozen=True)
+class GroupEstimates:
+    """IQM and mean, each with its interval, of both scores of one group's runs that reached the step."""
+
+    name: str
+    last_steps: tuple[int, ...]                   # the distinct steps of the runs' last evaluations
+    n: int
+    scores: dict[str, dict[str, Estimate]]        # SCORE_NAMES -> {"IQM", "mean"} -> estimate
+
+
+def _last_steps(runs: Sequence[Run]) -> tuple[int, ...]:
+    return tuple(sorted({int(run.evaluations["step"][-1]) for run in runs}))
+
+
+def interval_estimates(groups: Mapping[str, Sequence[Run]], step: int | None = None) -> list[GroupEstimates]:
+    """Per group of the runs that reached ``step`` (None: every run at its end): how many, and the IQM and
+    mean of the final evaluation and the last-three score with their 95% percentile bootstrap intervals."""
     found = []
-    for arm_dir in arm_dirs:
-        arm = [run for run in load_runs(arm_dir)
-               if run.algo == reference[0].algo and run.train_config.seed in by_seed
-               and len(run.evaluations["step"]) and reached(run)]
-        if not arm:
-            continue
-        budget = at_step if at_step is not None else min(trained_so_far(run)[0] for run in arm)
-        found.append(Ablation(arm_dir.name, differences(reference[0].agent_config, arm[0].agent_config), budget,
-                              [up_to(by_seed[run.train_config.seed], budget) for run in arm],
-                              [up_to(run, budget) for run in arm]))
+    for name, runs in groups.items():
+        cut = runs_at(runs, step)
+        scores = run_scores(cut)
+        found.append(GroupEstimates(name, _last_steps(cut), len(scores[0]), {
+            score: {label: Estimate(float(stat(values)), *bootstrap_ci(values, stat)) if len(values)
+                    else Estimate(float("nan"), float("nan"), float("nan"))
+                    for label, stat in (("IQM", iqm), ("mean", np.mean))}
+            for score, values in zip(SCORE_NAMES, scores)}))
     return found
 
 
-# ---- tables of interval estimates ----------------------------------------------
-def _steps(runs: Sequence[Run], step: int | None) -> str:
-    last = sorted({int(run.evaluations["step"][-1]) for run in runs_at(runs, step)})
-    return "–" if not last else f"{last[0]:,}" if len(last) == 1 else f"{last[0]:,}–{last[-1]:,}"
+@dataclass(frozen=True)
+class Improvement:
+    """P(X > Y) of both scores with its interval, and, for an arm against its reference on the same seeds,
+    the paired t of the last-three score (the project's fixed ablation comparison)."""
+
+    label: str
+    last_steps: tuple[tuple[int, ...], tuple[int, ...]]   # (X, Y)
+    n: tuple[int, int]
+    probability: dict[str, Estimate]                        # SCORE_NAMES -> P(X > Y)
+    paired: PairedT | None
 
 
-def _interval(point: float, low: float, high: float, digits: int = 1) -> str:
-    bounds = f" [{low:.{digits}f}, {high:.{digits}f}]" if np.isfinite(low) else ""
-    return f"{point:.{digits}f}{bounds}"
-
-
-def interval_table(groups: Mapping[str, Sequence[Run]], step: int | None = None) -> Table:
-    """Per group of the runs that reached ``step`` (None: every run at its end): how many, and IQM and
-    mean with their 95% percentile bootstrap intervals, of the final evaluation and the last-three score."""
-    header = ["runs", "last eval step", "n"] + [f"{score}: {stat} [95% CI]" for score in SCORE_NAMES
-                                                 for stat in ("IQM", "mean")]
-    cells = []
-    for name, runs in groups.items():
-        row = [name, _steps(runs, step)]
-        scores = run_scores(runs, step)
-        row.append(str(len(scores[0])))
-        for values in scores:
-            for stat in (iqm, np.mean):
-                row.append(_interval(float(stat(values)), *bootstrap_ci(values, stat)) if len(values) else "–")
-        cells.append(row)
-    caption = ("IQM: interquartile mean over runs (scipy.stats.trim_mean, 25% cut from each end, rounded down: "
-               "1 of 5 runs, none of 3, so there IQM = mean); [95% CI]: "
-               f"percentile bootstrap over runs, {BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED} "
-               "(Agarwal et al. 2021); none for a single run. Final eval: the last deterministic evaluation; "
-               "last three: the mean of the last three.")
-    return make_table(header, cells, caption=caption)
-
-
-def improvement_table(comparisons: Sequence[tuple[str, Sequence[Run], Sequence[Run], bool]],
-                      step: int | None = None) -> Table:
-    """One row per (label, X runs, Y runs, paired): P(X > Y) with its 95% interval for both scores,
-    and, for a paired comparison (an arm against its reference on the same seeds), the paired t
-    of the last-three score, the project's fixed ablation comparison."""
-    header = ["X over Y", "last eval step (X / Y)", "n (X / Y)"] + [f"P(X > Y), {s} [95% CI]" for s in SCORE_NAMES]
-    header.append("paired X - Y, last three: mean ± std (t, p)")
-    cells = []
+def improvements(comparisons: Sequence[tuple[str, Sequence[Run], Sequence[Run], bool]],
+                 step: int | None = None) -> list[Improvement]:
+    """One per (label, X runs, Y runs, paired), each side's runs that reached ``step``."""
+    found = []
     for label, x_runs, y_runs, paired in comparisons:
         x_runs, y_runs = runs_at(x_runs, step), runs_at(y_runs, step)
         x, y = run_scores(x_runs), run_scores(y_runs)
-        row = [label, f"{_steps(x_runs, None)} / {_steps(y_runs, None)}", f"{len(x[0])} / {len(y[0])}"]
-        row += [_interval(*probability_of_improvement(a, b), digits=2) if len(a) and len(b) else "–"
-                for a, b in zip(x, y)]
+        probability = {score: Estimate(*probability_of_improvement(a, b)) if len(a) and len(b)
+                       else Estimate(float("nan"), float("nan"), float("nan")) for score, a, b in zip(SCORE_NAMES, x, y)}
+        t = None
         if paired:
             if [r.train_config.seed for r in x_runs] != [r.train_config.seed for r in y_runs]:
                 raise ValueError(f"{label}: a paired comparison needs the same seeds (that reached the step)")
             t = paired_t(x[1], y[1])
-            row.append(f"{t.mean:+.1f} ± {t.std:.1f} (t = {t.t:.2f}, p = {t.p:.2f})" if np.isfinite(t.t)
-                       else f"{t.mean:+.1f} ({t.n} seed{'s' if t.n > 1 else ''}, no t)")
-        else:
-            row.append("–")
-        cells.append(row)
-    caption = ("P(X > Y): over all pairs of an X run and a Y run, the share where X scores higher (ties "
-               "half; Agarwal et al. 2021), [95% CI]: percentile bootstrap resampling X and Y each within itself. "
-               "Paired: seed by seed, scipy.stats.ttest_rel, n - 1 degrees of freedom.")
-    return make_table(header, cells, caption=caption)
+        found.append(Improvement(label, (_last_steps(x_runs), _last_steps(y_runs)), (len(x[0]), len(y[0])),
+                                 probability, t))
+    return found
+
+
+# ---- the summary of a results tree -------------------------------------------------
+def load_groups(root: str | Path) -> tuple[dict[str, list[Run]], list[tuple[str, str]]]:
+    """The groups of a results tree and its (arm, reference) pairs: each folder under ``root`` holding seed
+    runs (``td3/``, ``ddpg/``; those under ``peers/`` too) is a group named after it; each arm that a grid
+    kept under ``root`` pairs with a reference (``grids.pairings``) is a group of its own. A sweep's own
+    folder (no groups at its top) gives its grid's arms and references."""
+    from .grids import pairings
+
+    root = Path(root)
+    folders = [p for p in sorted(root.iterdir()) if p.is_dir()] if root.is_dir() else []
+    folders += [p for p in sorted((root / "peers").iterdir()) if p.is_dir()] if (root / "peers").is_dir() else []
+    groups = {p.name: runs for p in folders if (runs := load_runs_here(p))}
+    pairs = []
+    for pairing in pairings(root):
+        for name, folder in ((pairing.reference, pairing.reference_folder), (pairing.arm, pairing.arm_folder)):
+            if name not in groups and (runs := load_runs_here(folder)):
+                groups[name] = runs
+        pairs.append((pairing.arm, pairing.reference))
+    return groups, pairs
+
+
+def load_runs_here(folder: str | Path) -> list[Run]:
+    """The seed runs directly in ``folder`` (``folder/seed*``), not those of the arms below it."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    return sorted((r for p in sorted(folder.iterdir()) if (r := _run_or_none(p)) is not None),
+                  key=lambda r: (r.train_config.seed, str(r.run_dir)))
+
+
+def _run_or_none(path: Path) -> Run | None:
+    from .runs import RunFolder
+
+    folder = RunFolder(path)
+    return folder.load() if path.is_dir() and folder.started() else None
+
+@dataclass(frozen=True)
+class Summary:
+    """What ``python -m hw4lib summary`` prints and the notebooks show: every group and arm's interval
+    estimates at one step, the comparisons asked for, and each arm against its reference by seed."""
+
+    step: int | None                  # where the estimates are taken (None: each run at its end)
+    groups: dict[str, list[Run]]      # every group and arm, as loaded
+    estimates: list[GroupEstimates]
+    comparisons: list[Improvement]
+    ablations: list[Ablation]
+
+
+def summary(groups: Mapping[str, Sequence[Run]], pairs: Sequence[tuple[str, str]] = (),
+            versus: Sequence[tuple[str, str]] = (), step: int | None = None) -> Summary:
+    """``groups``: name -> runs (arms included). ``pairs``: (arm, reference) names, compared seed by seed;
+    ``versus``: (X, Y) names compared as P(X > Y) over runs. ``step``: every estimate at this env step, the
+    runs short of it left out (None: the groups at the steps their longest run reached, each arm at the
+    steps all its seeds reached)."""
+    groups = {name: list(runs) for name, runs in groups.items() if runs}
+    paired = [(arm, ref) for arm, ref in pairs if arm in groups and ref in groups]
+    arms = [a for a in (ablation(arm, groups[arm], groups[ref], step, ref) for arm, ref in paired) if a]
+
+    def budget(runs: Sequence[Run]) -> int:
+        return step or max(trained_so_far(run)[0] for run in runs)
+
+    pair_names = {arm for arm, _ in paired}  # an arm with no seed to compare yet is left out, as are empty groups
+    shown = {name: cut for name, runs in groups.items() if name not in pair_names
+             and (cut := runs_at(runs, budget(runs)))}
+    shown.update({a.name: a.arm for a in arms})
+    estimates = interval_estimates(shown)
+    asked = [(x, y) for x, y in versus if x in shown and y in shown]
+    common = min((budget(groups[n]) for pair in asked for n in pair), default=None)  # one budget for both sides
+    comparisons = improvements([(f"{x} over {y}", runs_at(groups[x], common), runs_at(groups[y], common), False)
+                                for x, y in asked])
+    comparisons += improvements([(f"{a.name} over {a.reference_name}", a.arm, a.reference, True) for a in arms])
+    return Summary(step, groups, estimates, comparisons, arms)

@@ -90,8 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_flags(p, TD3Config)  # TD3Config holds every DDPGConfig field too
 
     p = sub.add_parser("sweep", help="train a grid of arms x seeds from a sweep file, on this machine or a cluster",
-                       description="Train every run of a sweep file (see sweeps/ and the README's 'Past one "
-                                   "machine') that is not finished yet: finished runs are left untouched, stopped "
+                       description="Train every run of a sweep file (see sweeps/ and docs/cluster.md) that is "
+                                   "not finished yet: finished runs are left untouched, stopped "
                                    "ones continue from their last checkpoint, so the same command resumes a "
                                    "sweep after any stop.")
     p.add_argument("file", type=Path, help="the sweep file (TOML)")
@@ -126,7 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=10, help="episodes to run (default: 10)")
     p.add_argument("--seed", type=int, default=None,
                    help="seed of the first episode's start state, then seed+1, ... (default: the run's own "
-                        "evaluation start states, so the numbers match evaluations.csv)")
+                        "evaluation start states, so the numbers match its recorded evaluations)")
 
     p = sub.add_parser("render", help="write an mp4 and a filmstrip PNG of a trained run",
                        description="Roll out a trained agent offscreen (EGL or OSMesa) and write an h264 mp4 "
@@ -147,17 +147,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quality", action="store_true",
                    help="shadows, reflections and multisampling on (several times slower on a CPU)")
 
-    p = sub.add_parser("summary", help="tables and the DDPG-vs-TD3 figure of a results folder",
-                       description="Print the per-seed results table of <root>/ddpg and <root>/td3 as markdown, "
-                                   "compare each arm under <root>/ablations with them, and write the "
-                                   "comparison figure (the README's numbers come from here).")
-    p.add_argument("root", type=Path, nargs="?", default=Path("results"), help="folder with ddpg/ and td3/")
-    p.add_argument("--figure", type=Path, default=None, help="PNG to write (default: <root>/hopper.png)")
+    p = sub.add_parser("summary", help="tables and figures of a results folder",
+                       description="Print the per-seed results table of every group of runs under <root> (each "
+                                   "folder of seed runs, peers/ included) as markdown, each arm against its "
+                                   "reference seed by seed (the pairings its kept sweep grid declares), the interval "
+                                   "estimates and the probabilities of improvement, and draw the comparison figure "
+                                   "under build/ (the README's numbers come from here). Nothing is written under "
+                                   "<root>.")
+    p.add_argument("root", type=Path, nargs="?", default=Path("results"), help="the results folder (default: results)")
+    p.add_argument("--figure", type=Path, default=None,
+                   help="PNG to write; the performance profile goes beside it (default: build/summary/<root>.png)")
     p.add_argument("--threshold", type=float, default=1500.0, help="return to reach (default: 1500)")
     p.add_argument("--at-step", type=int, default=None, metavar="STEP",
-                   help="per-seed tables of the runs as they stood at this env step, and the ablation arms "
-                        "whose seeds reached it compared there (default: the runs' end, and each arm at the "
-                        "steps all its seeds reached); the figure is unchanged")
+                   help="per-seed tables of the runs as they stood at this env step, and every estimate there on "
+                        "the runs that reached it (default: the runs' end, each arm at the steps all its seeds "
+                        "reached); the figure is unchanged")
+    p.add_argument("--versus", nargs="+", default=None, metavar="X:Y",
+                   help="the groups to compare as P(X > Y) (default: every pair of the groups that are not arms)")
 
     p = sub.add_parser("report", help="build the submission: the PDF and the single .py",
                        description="Execute every notebook headless, join them in handout order behind a title "
@@ -177,79 +183,59 @@ def _summary(args: argparse.Namespace) -> None:
     import matplotlib
 
     matplotlib.use("Agg")  # a script, not a notebook: no display needed
-    from . import runs as run_folders
-    from . import sweep
+    from . import analysis, plotting, tables
+    from .runs import up_to
 
     if args.at_step is not None and args.at_step <= 0:
         raise UsageError(f"--at-step must be a positive number of env steps, got {args.at_step}")
-    groups = {name.upper(): run_folders.load_runs(args.root / name) for name in ("ddpg", "td3")}
-    groups = {name: runs for name, runs in groups.items() if runs}
-    if groups:
-        _summarize(args, groups, "TD3", args.root / "ablations", args.figure or args.root / "hopper.png")
-        return
-    # a sweep's own folder: its arms are paired by seed as the grid kept in them says
-    grids = sweep.kept_grids(args.root)
-    if not grids:
-        raise UsageError(f"no run folders under {args.root / 'ddpg'} or {args.root / 'td3'}, and no sweep grid "
-                         f"(sweep-*.toml) kept under {args.root}")
-    for grid in grids:
-        for reference in [arm for arm in grid.arms if sweep.reference_arm(grid, arm) is None]:
-            arms = [arm for arm in grid.arms if sweep.reference_arm(grid, arm) is reference]
-            runs = run_folders.load_runs(reference.folder)
-            if runs:
-                figure = args.figure or args.root / f"{grid.name}-{reference.name}.png"
-                _summarize(args, {reference.name: runs}, reference.name, [arm.folder for arm in arms], figure)
-
-
-def _summarize(args: argparse.Namespace, groups: dict, reference: str, arm_dirs, figure: Path) -> None:
-    """Per-seed tables of each group, each arm against the ``reference`` group by seed, interval estimates."""
-    from . import analysis, plotting, tables
-    from .runs import trained_so_far, up_to
-
+    groups, pairs = analysis.load_groups(args.root)
+    if not groups:
+        raise UsageError(f"no run folders under {args.root} (a folder of seed runs, or a sweep grid's arms)")
     for run in (run for runs in groups.values() for run in runs if len(run.evaluations["step"])):
         if args.at_step is not None and args.at_step < run.evaluations["step"][0]:
             raise UsageError(f"--at-step {args.at_step:,} is before the first evaluation of {run.run_dir} "
                              f"(step {int(run.evaluations['step'][0]):,})")
-
+    arms = {arm for arm, _ in pairs}
+    if args.versus is None:  # every pair of the groups that are not arms, in reverse name order
+        names = sorted((n for n in groups if n not in arms), reverse=True)
+        versus = [(x, y) for i, x in enumerate(names) for y in names[i + 1:]]
+    else:
+        versus = [_pair(text, groups) for text in args.versus]
+    result = analysis.summary(groups, pairs, versus, step=args.at_step)
+    at = "" if args.at_step is None else f", at step {args.at_step:,}"
     for name, runs in groups.items():
-        at = "" if args.at_step is None else f", at step {args.at_step:,}"
         print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''}{at})\n")
         shown = runs if args.at_step is None else [up_to(run, args.at_step) for run in runs]
-        print(tables.display_table(analysis.results_table(shown, threshold=args.threshold)))
-        print()
-        for ablation in analysis.ablations(runs, arm_dirs, at_step=args.at_step):
-            print(f"{ablation.table()}\n")
-    # interval estimates (Agarwal et al. 2021) over the runs that reached --at-step (else each group's longest
-    # run's steps): a run still short of it is left out; each arm as in its comparison above
-
-    def budget(runs: list) -> int:
-        return args.at_step or max(trained_so_far(run)[0] for run in runs)
-
-    arms = analysis.ablations(groups[reference], arm_dirs, at_step=args.at_step) if reference in groups else []
-    at = f"at step {args.at_step:,}" if args.at_step else "each at its longest run's steps, each arm at its budget"
-    print(f"### Interval estimates over runs ({at}; runs short of it left out)\n")
-    shown = {name: analysis.runs_at(runs, budget(runs)) for name, runs in groups.items()}
-    print(f"{analysis.interval_table({**shown, **{arm.name: arm.arm for arm in arms}})}\n")
-    step = min(budget(runs) for runs in groups.values())
-    cut = {name: analysis.runs_at(runs, step) for name, runs in groups.items()}  # one budget for both
-    comparisons = [("TD3 over DDPG", cut["TD3"], cut["DDPG"], False)] if {"TD3", "DDPG"} <= set(cut) else []
-    comparisons += [(f"{arm.name} over {reference}", arm.arm, arm.reference, True) for arm in arms]
-    if comparisons:
-        arm_step = f"at step {args.at_step:,}" if args.at_step else "at its budget"
-        parts = [f"TD3 over DDPG at step {step:,}"] if len(cut) == 2 else []
-        parts += [f"each arm over the {reference} runs of its seeds, {arm_step}"] if arms else []
-        print(f"### Probability of improvement ({'; '.join(parts)})\n")
-        print(f"{analysis.improvement_table(comparisons)}\n")
-    plotting.compare_algorithms(groups).savefig(figure, dpi=110)
+        print(f"{tables.display_table(analysis.results_table(shown, threshold=args.threshold))}\n")
+    for ablation in result.ablations:
+        print(f"{tables.ablation_table(ablation)}\n")
+    where = f"at step {args.at_step:,}" if args.at_step else "each group at its longest run's steps, each arm at " \
+        "the steps all its seeds reached"
+    print(f"### Interval estimates over runs ({where}; runs short of it left out)\n")
+    print(f"{tables.interval_table(result.estimates)}\n")
+    if result.comparisons:
+        print(f"### Probability of improvement ({where})\n")
+        print(f"{tables.improvement_table(result.comparisons)}\n")
+    figure = args.figure or Path("build") / "summary" / f"{args.root.resolve().name}.png"
+    figure.parent.mkdir(parents=True, exist_ok=True)
+    plotting.compare_algorithms({n: r for n, r in groups.items() if n not in arms}).savefig(figure, dpi=110)
     print(f"figure: {figure}")
     profile = figure.with_name(f"{figure.stem}_profile{figure.suffix}")
-    finals = {name: analysis.run_scores(runs)[0] for name, runs in cut.items() if runs}
+    finals = {g.name: analysis.run_scores(result.groups[g.name], args.at_step)[0] for g in result.estimates
+              if g.name not in arms}
+    finals = {name: values for name, values in finals.items() if len(values)}
     if finals:
-        plotting.plot_performance_profile(finals, score=f"final evaluation return at step {step:,}").figure.savefig(
+        where = f"at step {args.at_step:,}" if args.at_step else "at each run's end"
+        plotting.plot_performance_profile(finals, score=f"final evaluation return {where}").figure.savefig(
             profile, dpi=110)
         print(f"performance profile: {profile}")
-    else:
-        print(f"performance profile: none, no run reached step {step:,}")
+
+
+def _pair(text: str, groups: dict) -> tuple[str, str]:
+    x, sep, y = text.partition(":")
+    if not sep or x not in groups or y not in groups:
+        raise UsageError(f"--versus {text}: expected X:Y, two of the groups {', '.join(groups)}")
+    return x, y
 
 
 def _report(args: argparse.Namespace) -> None:
@@ -291,20 +277,12 @@ def _train(args: argparse.Namespace) -> None:
 
 def _train_seeds(args: argparse.Namespace, agent_config: DDPGConfig, train_config: TrainConfig, root: Path) -> None:
     from . import runs, sweep
-    from .training import prepare_run_dir
 
-    grid = sweep.one_arm(agent_config, train_config, args.seeds, root)
     if args.workers < 1:
         raise UsageError(f"--workers must be a positive integer, got {args.workers}")
-    if not args.resume:  # a folder holding a run is refused (or, with --overwrite, emptied) before anything starts
-        for job in grid.jobs():
-            if job.run_dir.is_dir() and any(job.run_dir.iterdir()):
-                if not args.overwrite:
-                    prepare_run_dir(job.run_dir, overwrite=False)  # raises the usual one-line error
-                with runs.one_trainer(job.run_dir):
-                    prepare_run_dir(job.run_dir, overwrite=True)
     with _sigterm_as_interrupt():
-        done = sweep.run_sweep(grid, workers=args.workers, progress=not args.no_progress)
+        done = sweep.train_seeds(agent_config, train_config, args.seeds, root, workers=args.workers,
+                                 overwrite=args.overwrite, resume=args.resume, progress=not args.no_progress)
     for run_dir in done:
         _print_summary(runs.load_run(run_dir))
 
@@ -353,12 +331,12 @@ def _evaluate(args: argparse.Namespace) -> None:
 
     from .envs import make_env
     from .rollout import evaluate, evaluation_seeds, numerics
-    from .runs import load_agent, read_train_config
+    from .runs import RunFolder
 
     if args.episodes <= 0:
         raise UsageError(f"--episodes must be a positive integer, got {args.episodes}")
-    cfg = read_train_config(args.run_dir)  # a missing or foreign folder is refused before any env work
-    agent = load_agent(args.run_dir)
+    cfg = RunFolder(args.run_dir).train_config()  # a missing or foreign folder is refused before any env work
+    agent = RunFolder(args.run_dir).agent()
     seeds = evaluation_seeds(cfg.seed, args.episodes) if args.seed is None else \
         [args.seed + i for i in range(args.episodes)]
     env = make_env(cfg.env_id)

@@ -118,8 +118,8 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     ``HW4_TRAIN_STEPS`` (default 20,000) steps. Shows which runs it found in a table."""
     from IPython.display import display
 
-    from . import sweep, training
-    from .config import AGENT_CONFIGS, TrainConfig
+    from . import sweep
+    from .config import TrainConfig
     from .runs import load_run, load_runs, trained_so_far
     from .tables import make_table
 
@@ -142,15 +142,11 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
         steps, n_seeds = int(budget or DEFAULT_STEPS), int(os.environ.get("HW4_TRAIN_SEEDS", "1"))
         every = min(TrainConfig().eval_every, max(1, steps // 4))  # a short budget still gets a few evaluations
         train_config = TrainConfig(env_id=env_id, total_steps=steps, eval_every=every)
+        agent_config = reported_config(algo, results)
         print(f"training {algo.upper()}: {n_seeds} seed(s) x {steps:,} steps of {env_id}, "
               f"evaluation every {every:,} steps, into {shown_path(here / algo)}")
-        if n_seeds == 1:
-            folders = [sweep.seed_dir(here / algo, 0)]
-            training.train(AGENT_CONFIGS[algo](), replace(train_config, seed=0), folders[0], overwrite=True,
-                           progress=False)
-        else:
-            folders = sweep.train_seeds(AGENT_CONFIGS[algo](), train_config, list(range(n_seeds)), here / algo,
-                                        workers=min(n_seeds, os.cpu_count() or 1), overwrite=True, progress=False)
+        folders = sweep.train_seeds(agent_config, train_config, list(range(n_seeds)), here / algo,
+                                    workers=min(n_seeds, os.cpu_count() or 1), overwrite=True, progress=False)
         runs = [load_run(folder) for folder in folders]  # the wall times are in their metadata.json
     listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.metadata.get("status", "?"),
                 f"{trained_so_far(run)[0]:,}/{run.train_config.total_steps:,}", f"{len(run.episodes['episode'])}",
@@ -164,6 +160,26 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
         others = [run for run in load_runs(source / other) if run.train_config.env_id == env_id]
         print(f"{other.upper()} runs for the comparisons: {len(others)} in {shown_path(source / other)}")
     return Runs(runs, source, others)
+
+
+def reported_config(algo: str, results: Path) -> Any:
+    """The agent config of the runs the section reports (``results/<algo>``), so that a student who trains
+    here gets the algorithm the text describes; the library's default where there are none. One line
+    says where the two differ (TD3's exploring actor: the reported runs use the handout's)."""
+    from .config import AGENT_CONFIGS, differences
+    from .runs import load_runs
+
+    default = AGENT_CONFIGS[algo]()
+    reported = load_runs(results / algo)
+    if not reported:
+        print(f"no reported runs in {shown_path(results / algo)}: training the library's defaults")
+        return default
+    config = reported[0].agent_config
+    changed = differences(default, config)
+    if changed:
+        print(f"training {algo.upper()} as {shown_path(results / algo)} was trained: "
+              + ", ".join(f"{k}={new!r} (the library's default: {old!r})" for k, (old, new) in changed.items()))
+    return config
 
 
 def hyperparameters(runs: list):
@@ -190,15 +206,35 @@ def collapse(runs: list, rows: list[dict]) -> None:
     """The critics' bias per seed, and which seeds ended below half of their best evaluation."""
     from IPython.display import display
 
-    from .analysis import value_bias_table
+    from .rollout import value_bias
+    from .tables import value_bias_table
 
-    display(value_bias_table(runs))
+    measured = value_bias(runs)
+    display(value_bias_table(measured))
+    if not any(r.states for r in measured):
+        print(f"no critic bias here: every episode of {runs[0].train_config.env_id} measured was truncated within "
+              "the 500 states left out after a time limit")
     best = {row["seed"]: row for row in rows[:-1] if row["best_return"] is not None}
     collapsed = [seed for seed, row in best.items() if row["final_return"] < 0.5 * row["best_return"]]
     print(f"seeds whose final evaluation is below half of their best: {len(collapsed)}/{len(best)} {collapsed}")
     for seed, row in best.items():
         print(f"  seed {seed}: best {row['best_return']:.1f} at step {row['best_step']:,}, "
               f"final {row['final_return']:.1f}")
+
+
+def arms(runs: list, source: Path, at_step: int | None = None) -> list:
+    """Every arm that the grids kept under ``source`` pair with the folder of ``runs`` (``grids.pairings``),
+    against those runs seed by seed (``analysis.ablation``); none for runs trained here."""
+    from . import analysis
+
+    groups, pairs = analysis.load_groups(source)
+    reference = Path(runs[0].run_dir).parent.resolve()
+    found = []
+    for arm, name in pairs:
+        if name in groups and Path(groups[name][0].run_dir).parent.resolve() == reference:
+            if (ablation := analysis.ablation(arm, groups[arm], runs, at_step, name)) is not None:
+                found.append(ablation)
+    return found
 
 
 def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:

@@ -114,7 +114,7 @@ def _steps_label(x: float, _pos: int | None = None) -> str:
 
 def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | None = None,
                      reference: bool = True, *, color: str | None = None, confidence: float = 0.95,
-                     n_boot: int = 2000, rng: np.random.Generator | None = None) -> Axes:
+                     n_resamples: int = 2000, seed: int = 0) -> Axes:
     """Deterministic evaluation return against env steps: mean over seeds and a
     ``confidence`` bootstrap band over seeds.
 
@@ -125,7 +125,7 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
     """
     _require(runs)
     ax = _axes(ax)
-    summary = evaluation_summary(runs, confidence=confidence, n_boot=n_boot, rng=rng)
+    summary = evaluation_summary(runs, confidence=confidence, n_resamples=n_resamples, seed=seed)
     previous = [line for line in ax.lines if line.get_gid() == _EVAL_MEAN_GID]
     color = color or f"C{len(previous)}"
     name = label or _algo_name(runs)
@@ -199,7 +199,7 @@ def plot_performance_profile(groups: Mapping[str, Sequence[float] | np.ndarray],
 def plot_ablation(ablation: Ablation, ax: Axes | None = None) -> Axes:
     """Both sides' deterministic evaluation curves (mean and 95% band over the shared seeds)."""
     ax = _axes(ax, figsize=(7.5, 4.5))
-    plot_evaluations(ablation.reference, ax=ax, label="reference", reference=False)
+    plot_evaluations(ablation.reference, ax=ax, label=ablation.reference_name, reference=False)
     plot_evaluations(ablation.arm, ax=ax, label=ablation.label, reference=False)
     ax.set_title(f"{_algo_name(ablation.arm)} ablation {ablation.name}: first {ablation.budget_steps:,} steps")
     return ax

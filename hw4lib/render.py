@@ -206,9 +206,9 @@ def render_run(run_dir: str | os.PathLike, out: str | os.PathLike, *, episodes: 
     if episodes < 1 or fps <= 0:
         raise UsageError(f"episodes and fps must be positive, got {episodes} and {fps}")
     from .envs import is_mujoco
-    from .runs import load_agent, read_train_config
+    from .runs import RunFolder
 
-    cfg = read_train_config(run_dir)
+    cfg = RunFolder(run_dir).train_config()
     if not is_mujoco(cfg.env_id):  # before the backend: the more useful line on a machine without GL
         raise UsageError(f"{cfg.env_id} is not a MuJoCo env; only MuJoCo envs can be rendered here")
     chosen = select_backend(backend)  # before anything below imports mujoco
@@ -216,7 +216,7 @@ def render_run(run_dir: str | os.PathLike, out: str | os.PathLike, *, episodes: 
 
     from .rollout import deterministic, evaluation_seeds, numerics, run_episode
 
-    agent, out = load_agent(run_dir), Path(out)
+    agent, out = RunFolder(run_dir).agent(), Path(out)
     seeds = evaluation_seeds(cfg.seed, episodes) if seed is None else [seed + i for i in range(episodes)]
     env = _film_env(cfg.env_id, width, height, quality)
     results = []

@@ -89,3 +89,64 @@ def numerics(cfg: TrainConfig) -> Iterator[None]:
     finally:
         torch.set_num_threads(threads)
         torch.set_flush_denormal(flush)
+
+
+# ---- measurements that run a trained policy again ------------------------------------
+def value_estimates(agent, env, seed: int, gamma: float, margin: int = 500) -> tuple[np.ndarray, np.ndarray]:
+    """Along one deterministic episode from ``env.reset(seed=seed)``: each critic's estimate
+    Q(s_t, μ(s_t; θ); φ_l), shape (K, n), and the discounted return actually obtained from s_t, shape (n,).
+
+    The gap is the critics' estimation bias (the TD3 paper's Fig. 1). After a truncation the last
+    ``margin`` states are dropped, since the critic rightly counts rewards past the time limit; an episode
+    truncated within ``margin`` steps leaves none (n = 0).
+    """
+    episode = run_episode(env, deterministic(agent), seed, keep=True)
+    returns, future = np.zeros(episode.length), 0.0
+    for t in reversed(range(episode.length)):  # G_t = r_t + γ G_{t+1}, G_T = 0 at a terminal state
+        future = episode.rewards[t] + gamma * future
+        returns[t] = future
+    keep = episode.length if episode.terminated else max(episode.length - margin, 0)
+    if keep == 0:
+        return np.zeros((agent.num_critics, 0)), returns[:0]
+    return agent.q_values(episode.states[:keep], episode.actions[:keep]).reshape(-1, keep), returns[:keep]
+
+
+@dataclass(frozen=True)
+class ValueBias:
+    """One seed's critics against the returns its policy really obtains, over the states of a few episodes."""
+
+    seed: int
+    step: int                # env steps the run trained
+    states: int              # states measured (0: every episode truncated within the margin)
+    estimate: np.ndarray     # mean Q(s, μ(s)) per critic, shape (K,)
+    actual: float            # mean discounted return that followed those states
+
+    @property
+    def bias(self) -> np.ndarray:
+        return self.estimate - self.actual
+
+
+def value_bias(runs, episodes: int = 3, margin: int = 500) -> list[ValueBias]:
+    """Per run: the trained critics' mean estimate Q(s, μ(s)) against the mean discounted return from s,
+    over the states of ``episodes`` deterministic episodes from the run's first evaluation start states,
+    under the run's numerics (so they are its evaluation's episodes). Positive bias: overestimation."""
+    from .envs import make_env
+    from .runs import RunFolder, trained_so_far
+
+    found = []
+    for run in runs:
+        cfg, agent = run.train_config, RunFolder(run.run_dir).agent()
+        env = make_env(cfg.env_id)
+        try:
+            with numerics(cfg):
+                pairs = [value_estimates(agent, env, s, run.agent_config.gamma, margin)
+                         for s in evaluation_seeds(cfg.seed, cfg.eval_episodes)[:episodes]]
+        finally:
+            env.close()
+        q = np.concatenate([q for q, _ in pairs], axis=1)
+        actual = np.concatenate([g for _, g in pairs])
+        empty = actual.size == 0
+        found.append(ValueBias(cfg.seed, trained_so_far(run)[0], int(actual.size),
+                               np.full(q.shape[0], np.nan) if empty else q.mean(axis=1),
+                               float("nan") if empty else float(actual.mean())))
+    return found

@@ -1,6 +1,7 @@
 """Run folders: the one interface between training and everything after it.
 
-A run folder holds (names and columns are a public contract, see README):
+``RunFolder`` owns every file of a run and its schema; no other module names a run file or parses
+one. A run folder holds (names and columns are a public contract, see docs/architecture.md):
 
 * ``config.json``      algorithm, agent config, train config, env spec
 * ``metadata.json``    versions, git commit, machine, seed, status, wall time
@@ -239,14 +240,21 @@ def _config_json(run_dir: Path) -> dict[str, Any]:
         raise RunFolderError(f"{path} is not an hw4lib run config ({exc})") from None
 
 
-def read_agent_config(run_dir: Path) -> DDPGConfig:
-    data = _config_json(run_dir)
+def _agent_config(data: dict[str, Any]) -> DDPGConfig:
     return from_dict(AGENT_CONFIGS[data["algo"]], data["agent"])
 
 
-def read_train_config(run_dir: Path) -> TrainConfig:
+def _train_config(data: dict[str, Any]) -> TrainConfig:
     # runs from before flush_denormals existed trained without flushing
-    return from_dict(TrainConfig, {"flush_denormals": False, **_config_json(run_dir)["train"]})
+    return from_dict(TrainConfig, {"flush_denormals": False, **data["train"]})
+
+
+def read_agent_config(run_dir: Path) -> DDPGConfig:
+    return _agent_config(_config_json(run_dir))
+
+
+def read_train_config(run_dir: Path) -> TrainConfig:
+    return _train_config(_config_json(run_dir))
 
 
 def read_spec(run_dir: Path) -> EnvSpec:
@@ -294,8 +302,7 @@ def load_run(run_dir: Path) -> Run:
     data = _config_json(run_dir)
     empty_ep = {c: np.array([]) for c in EPISODE_COLUMNS}
     empty_ev = {c: np.array([]) for c in EVALUATION_COLUMNS}
-    return Run(run_dir=run_dir, algo=data["algo"], agent_config=read_agent_config(run_dir),
-               train_config=read_train_config(run_dir),
+    return Run(run_dir=run_dir, algo=data["algo"], agent_config=_agent_config(data), train_config=_train_config(data),
                metadata=read_json(run_dir / METADATA) if (run_dir / METADATA).exists() else {},
                episodes=read_csv(run_dir / EPISODES) if (run_dir / EPISODES).exists() else empty_ep,
                evaluations=read_csv(run_dir / EVALUATIONS) if (run_dir / EVALUATIONS).exists() else empty_ev)
@@ -339,3 +346,246 @@ def up_to(run: Run, step: int) -> Run:
         metadata = {**metadata, "step": 0, "wall_time": 0.0}
     return replace(run, metadata=metadata, episodes=keep(run.episodes, run.episodes["step"] <= step),
                    evaluations=keep(run.evaluations, run.evaluations["step"] <= step))
+
+
+# ---- the run folder as one object --------------------------------------------
+def _git_commit() -> str:
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), else what ``platform`` knows: speeds differ by CPU, not by host."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def machine_record(torch_threads: int) -> dict[str, Any]:
+    import platform
+    import socket
+
+    return {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
+            "cpu": cpu_model(), "cpus": os.cpu_count(), "torch_threads": torch_threads, "host": socket.gethostname()}
+
+
+def versions_record(**more: str) -> dict[str, Any]:
+    import platform
+
+    import gymnasium
+    try:
+        import mujoco
+        mujoco_version = mujoco.__version__
+    except ImportError:
+        mujoco_version = None
+    return {"python": platform.python_version(), "torch": torch.__version__, **more,
+            "gymnasium": gymnasium.__version__, "mujoco": mujoco_version, "numpy": np.__version__}
+
+
+@dataclass(frozen=True)
+class RunState:
+    """Where a run stands, read from its folder alone (no process is asked)."""
+
+    status: str                      # not started, running, stopped, complete
+    step: int                        # env steps trained so far (``trained_so_far``)
+    steps_per_second: float | None   # over the last 20 episodes
+    last_eval: float | None          # mean return of the last deterministic evaluation
+    hosts: tuple[str, ...]           # every host it trained on, in order
+
+
+class RunFolder:
+    """One run's folder and every file in it, with the schema of each: config, metadata (status, the
+    ``ran_on`` stretches, the ``extended`` budget changes), the CSV records, checkpoints and final weights.
+    Training, the sweep, render, analysis, the notebooks and the CLI go through it."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+
+    def __repr__(self) -> str:
+        return f"RunFolder({str(self.path)!r})"
+
+    def __str__(self) -> str:
+        return str(self.path)
+
+    # ---- what it holds ------------------------------------------------------
+    def started(self) -> bool:
+        """A run was started here: its config is written (the first file a run writes)."""
+        return (self.path / CONFIG).exists()
+
+    def holds_something_else(self) -> bool:
+        return holds_something_else(self.path)
+
+    def lock(self, wait: bool = False):
+        """The folder for this process alone while training (``one_trainer``)."""
+        return one_trainer(self.path, wait=wait)
+
+    def is_locked(self) -> bool:
+        return is_locked(self.path)
+
+    def clear(self, overwrite: bool) -> None:
+        """Make room for a new run: refuse a folder of something else, or (without ``overwrite``) one that
+        holds a run; remove what a run killed while starting left, and only our own files otherwise."""
+        if self.holds_something_else():
+            raise RunFolderError(f"{self.path} is not empty and holds no hw4lib run; choose another --run-dir")
+        if not self.path.is_dir() or not any(self.path.iterdir()):
+            return
+        if not self.started():  # only what a run killed while starting left: start it anew
+            for leftover in self.path.iterdir():
+                leftover.unlink()
+            return
+        if not overwrite:
+            raise RunFolderError(f"{self.path} already holds a run; use 'resume {self.path}' or pass --overwrite")
+        for name in RUN_FILES:  # anything else the user put there stays
+            (self.path / name).unlink(missing_ok=True)
+
+    # ---- config ---------------------------------------------------------------
+    def write_config(self, agent_config: DDPGConfig, train_config: TrainConfig, spec: EnvSpec,
+                     **extra: Any) -> None:
+        """``extra``: more top-level sections (a peer library's own settings, say), kept as given."""
+        write_json(self.path / CONFIG, {"format": FORMAT_VERSION, "algo": agent_config.algo,
+                                        "agent": to_dict(agent_config), "train": to_dict(train_config),
+                                        "env": asdict(spec), **extra})
+
+    def agent_config(self) -> DDPGConfig:
+        return read_agent_config(self.path)
+
+    def train_config(self) -> TrainConfig:
+        return read_train_config(self.path)
+
+    def spec(self) -> EnvSpec:
+        return read_spec(self.path)
+
+    # ---- metadata ---------------------------------------------------------------
+    def metadata(self) -> dict[str, Any]:
+        """metadata.json, or {} where a run killed while starting wrote none."""
+        return read_json(self.path / METADATA) if (self.path / METADATA).exists() else {}
+
+    def write_metadata(self, metadata: dict[str, Any]) -> None:
+        write_json(self.path / METADATA, metadata)
+
+    def begin(self, train_config: TrainConfig, **versions: str) -> dict[str, Any]:
+        """The metadata of a run that starts now: status running at step 0. ``versions``: more libraries."""
+        metadata = {"seed": train_config.seed, "git_commit": _git_commit(), "versions": versions_record(**versions),
+                    "machine": machine_record(train_config.torch_threads),
+                    "started": _now(), "status": "running", "step": 0, "wall_time": 0.0}
+        self.write_metadata(metadata)
+        return metadata
+
+    def record_stretch(self, device: str, from_step: int, worker: str | None = None) -> None:
+        """Append where this stretch of the run trains (host, worker, process, device, first step) to ``ran_on``."""
+        import socket
+
+        metadata = self.metadata()
+        entry = {"host": socket.gethostname(), "worker": worker, "pid": os.getpid(), "device": device,
+                 "cpu": cpu_model(), "from_step": from_step, "at": _now()}
+        self.write_metadata({**metadata, "ran_on": metadata.get("ran_on", []) + [entry]})
+
+    def started_on(self) -> str:
+        """The device record of the run's first stretch ('cpu' or a CUDA card's name); runs from before
+        ``ran_on`` trained on the CPU."""
+        return self.metadata().get("ran_on", [{"device": "cpu"}])[0]["device"]
+
+    def record_extension(self, new: TrainConfig, from_step: int) -> None:
+        """A new budget or flushing for the rest of the run: config.json rewritten, the change noted in
+        metadata.json, and the final weights removed (the run is no longer finished)."""
+        config = read_json(self.path / CONFIG)
+        config["train"].update(total_steps=new.total_steps, flush_denormals=new.flush_denormals)
+        write_json(self.path / CONFIG, config)
+        (self.path / FINAL).unlink(missing_ok=True)
+        if (self.path / METADATA).exists():  # which code carried the run on, and from where
+            metadata = self.metadata()
+            extended = metadata.get("extended", []) + [{"git_commit": _git_commit(), "total_steps": new.total_steps,
+                                                        "flush_denormals": new.flush_denormals,
+                                                        "from_step": from_step}]
+            self.write_metadata({**metadata, "status": "running", "extended": extended})
+
+    def record_progress(self, metadata: dict[str, Any], status: str, step: int, wall_time: float) -> None:
+        """``metadata`` updated in place with the status, the step, the wall time and the mean speed, and written."""
+        metadata.update(status=status, step=step, wall_time=round(wall_time, 3),
+                        steps_per_second=round(step / max(wall_time, 1e-9), 1))
+        self.write_metadata(metadata)
+
+    def is_complete(self, total_steps: int | None = None) -> bool:
+        """Trained to ``total_steps`` (default: its own) and closed (see ``is_complete``)."""
+        return is_complete(self.path, self.train_config().total_steps if total_steps is None else total_steps)
+
+    def state(self, total_steps: int | None = None, probe_lock: bool = True) -> RunState:
+        if not self.started():
+            return RunState("not started", 0, None, None, ())
+        run = self.load()
+        steps, walls = run.episodes["step"], run.episodes["wall_time"]
+        rate = run.metadata.get("steps_per_second")
+        if len(steps) > 1:  # recent speed, not the whole run's average
+            k = max(len(steps) - 20, 0)
+            if walls[-1] > walls[k]:
+                rate = float((steps[-1] - steps[k]) / (walls[-1] - walls[k]))
+        means = run.evaluations["mean_return"]
+        if self.is_complete(total_steps):
+            status = "complete"
+        else:
+            status = "running" if probe_lock and self.is_locked() else "stopped"
+        machine = run.metadata.get("machine", {})
+        hosts = tuple(dict.fromkeys(e["host"] for e in run.metadata.get("ran_on", []))) \
+            or ((machine["host"],) if "host" in machine else ())
+        return RunState(status, trained_so_far(run)[0], rate, float(means[-1]) if len(means) else None, hosts)
+
+    # ---- records -------------------------------------------------------------------
+    def write_records(self, episodes: list[tuple], evaluations: list[tuple]) -> None:
+        """Both CSVs rewritten whole (at a checkpoint: rows appended after the last one are dropped)."""
+        write_csv(self.path / EPISODES, EPISODE_COLUMNS, episodes)
+        write_csv(self.path / EVALUATIONS, EVALUATION_COLUMNS, evaluations)
+
+    def append_episode(self, row: tuple) -> None:
+        append_csv_row(self.path / EPISODES, EPISODE_COLUMNS, row)
+
+    def append_evaluation(self, row: tuple) -> None:
+        append_csv_row(self.path / EVALUATIONS, EVALUATION_COLUMNS, row)
+
+    # ---- checkpoints and weights ---------------------------------------------------
+    def save_checkpoint(self, state: dict[str, Any]) -> None:
+        save_checkpoint(self.path, state)
+
+    def has_checkpoint(self) -> bool:
+        return has_checkpoint(self.path)
+
+    def load_checkpoint(self) -> dict[str, Any] | None:
+        """The newest readable checkpoint, None where there is none."""
+        return load_checkpoint(self.path) if self.has_checkpoint() else None
+
+    def load_previous_checkpoint(self) -> dict[str, Any] | None:
+        previous = self.path / PREVIOUS_CHECKPOINT
+        return load_trusted(previous) if previous.exists() else None
+
+    def has_final(self) -> bool:
+        return (self.path / FINAL).exists()
+
+    def write_final(self, weights: dict[str, Any]) -> None:
+        """``weights``: {"actor": state_dict, "critic": state_dict}, what ``load_agent`` reads."""
+        buffer = io.BytesIO()
+        torch.save(weights, buffer)
+        atomic_write_bytes(self.path / FINAL, buffer.getvalue())
+
+    def load(self) -> Run:
+        return load_run(self.path)
+
+    def agent(self):
+        """The trained agent (``load_agent``)."""
+        return load_agent(self.path)
+
+
+def _now() -> str:
+    import time
+
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z")

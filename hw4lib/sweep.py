@@ -33,259 +33,65 @@ from __future__ import annotations
 
 import logging
 import os
-import re
 import socket
 import sys
 import time
-import tomllib
 import uuid
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from . import runs
-from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, agent_config_for
-from .errors import UsageError, UserFacingError
+from .config import DDPGConfig, TrainConfig
+from .errors import UserFacingError
+from .grids import (GRID_PREFIX, Arm, Job, Pairing, Sweep, SweepFileError, kept_grids, load_sweep, one_arm,  # noqa: F401
+                    pairings, reference_arm, seed_dir)
 
 SWEEP_BACKENDS = ("local", "dask")
-GRID_PREFIX = "sweep-"           # <arm folder>/sweep-<file stem>.toml: the grid, kept with its results
 CONNECT_TIMEOUT_S = 10           # an address where no scheduler answers is reported after this long
 POLL_S = 2.0                     # how often the driver reads the run folders
-_TOP_KEYS = {"env", "total_steps", "seeds", "root", "train", "arms"}
-_ARM_KEYS = {"algo", "folder", "overrides", "paired_with"}
-_SET_AT_TOP = {"env_id": "env", "total_steps": "total_steps", "seed": "seeds"}
-
-
-class SweepFileError(UsageError):
-    """A sweep that cannot start: a bad sweep file, settings that clash with a run, no scheduler."""
 
 
 class SweepError(UserFacingError):
     """Some runs of a sweep failed (each one named with its reason); the others ran to the end."""
 
 
-@dataclass(frozen=True)
-class Arm:
-    name: str
-    agent_config: DDPGConfig
-    folder: Path
-    overrides: dict[str, Any]
-    paired_with: str | None = None   # the reference arm, when the overrides do not say it (see reference_arm)
-
-
-@dataclass(frozen=True)
-class Job:
-    """One cell of the grid: what a worker needs to train it."""
-
-    arm: str
-    seed: int
-    agent_config: DDPGConfig
-    train_config: TrainConfig
-    run_dir: Path
-
-    @property
-    def label(self) -> str:
-        return f"{self.arm} seed {self.seed}"
-
-
-@dataclass(frozen=True)
-class Sweep:
-    name: str
-    train_config: TrainConfig   # every run's, but its seed
-    seeds: tuple[int, ...]
-    arms: tuple[Arm, ...]
-    text: str = ""              # the file as written, copied into each arm's folder
-
-    def jobs(self) -> list[Job]:
-        """Seed-major, so the arms of one seed (the pairs a comparison needs) finish together."""
-        return [Job(arm.name, seed, arm.agent_config, replace(self.train_config, seed=seed),
-                    seed_dir(arm.folder, seed)) for seed in self.seeds for arm in self.arms]
-
-
-def seed_dir(run_root: Path, seed: int) -> Path:
-    return Path(run_root) / f"seed{seed}"
-
-
-# ---- the grid -------------------------------------------------------------
-def load_sweep(path: str | Path) -> Sweep:
-    """Read and check a sweep file; any problem is one ``SweepFileError`` naming it, before anything is written."""
-    path = Path(path)
-    if not path.is_file():
-        raise SweepFileError(f"sweep file {path} does not exist")
-    return _parse(path.read_text(), path.stem, str(path), lambda root: (path.parent / root).resolve())
-
-
-def kept_grids(root: str | Path) -> list[Sweep]:
-    """The grids kept under ``root`` (``<arm folder>/sweep-<name>.toml``), each with its arms' folders found
-    from where the copy lies, so a results folder can be moved or cloned and still be paired by seed."""
-    found: dict[tuple[str, Path], Sweep] = {}
-    for copy in sorted(Path(root).rglob(f"{GRID_PREFIX}*.toml")):
-        text, here = copy.read_text(), copy.parent.resolve()
-        for name, spec in tomllib.loads(text).get("arms", {}).items():
-            parts = Path(spec.get("folder", name)).parts
-            if here.parts[-len(parts):] == parts:  # the copy's own arm: the root is what lies above its folder
-                base = Path(*here.parts[:-len(parts)])
-                grid = _parse(text, copy.stem[len(GRID_PREFIX):], str(copy), lambda _root: base)
-                found.setdefault((grid.name, base), grid)
-    return list(found.values())
-
-
-def _parse(text: str, sweep_name: str, where: str, resolve_root) -> Sweep:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepFileError(f"{where} is not valid TOML: {exc}") from None
-
-    def bad(message: str) -> SweepFileError:
-        return SweepFileError(f"{where}: {message}")
-
-    _no_unknown(data, _TOP_KEYS, "", bad)
-    for key in ("env", "total_steps", "seeds", "root", "arms"):
-        if key not in data:
-            raise bad(f"'{key}' is missing")
-    seeds = data["seeds"]
-    if not isinstance(seeds, list) or not seeds:
-        raise bad(f"'seeds' must be a non-empty list of integers, got {seeds!r}")
-    if any(not isinstance(s, int) or isinstance(s, bool) or s < 0 for s in seeds):
-        raise bad(f"'seeds' must hold integers >= 0, got {seeds!r}")
-    if len(set(seeds)) != len(seeds):
-        raise bad(f"'seeds' has duplicates: {sorted(s for s in set(seeds) if seeds.count(s) > 1)}")
-    if not isinstance(data["root"], str) or not data["root"].strip():
-        raise bad(f"'root' must be a folder path, got {data['root']!r}")
-    train = data.get("train", {})
-    if not isinstance(train, dict):
-        raise bad("[train] must be a table of TrainConfig fields")
-    for key in train:
-        if key in _SET_AT_TOP:
-            raise bad(f"[train] sets '{key}'; give it as '{_SET_AT_TOP[key]}' at the top of the file")
-    _no_unknown(train, {f.name for f in fields(TrainConfig)}, "[train] ", bad, "a TrainConfig field")
-    try:
-        train_config = TrainConfig(env_id=data["env"], total_steps=data["total_steps"], seed=seeds[0], **train)
-    except (TypeError, ValueError) as exc:
-        raise bad(str(exc)) from None
-
-    arms_table = data["arms"]
-    if not isinstance(arms_table, dict) or not arms_table:
-        raise bad("[arms] must name at least one arm, e.g. [arms.td3] with algo = \"td3\"")
-    root = resolve_root(data["root"])
-    arms = []
-    for name, spec in arms_table.items():
-        arms.append(_arm(name, spec, root, bad))
-    folders = [arm.folder for arm in arms]
-    for folder in folders:
-        if folders.count(folder) > 1:
-            raise bad(f"two arms train into the same folder {folder}")
-    for arm in arms:
-        if arm.paired_with is not None and not any(a.name == arm.paired_with and a is not arm and
-                                                   a.agent_config.algo == arm.agent_config.algo for a in arms):
-            raise bad(f"arm '{arm.name}': paired_with = {arm.paired_with!r} names no other "
-                      f"{arm.agent_config.algo} arm of this grid")
-    return Sweep(sweep_name, train_config, tuple(seeds), tuple(arms), text)
-
-
-def _arm(name: str, spec: Any, root: Path, bad) -> Arm:
-    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", name):
-        raise bad(f"arm name {name!r} must be letters, digits, '_', '.' or '-'")
-    if not isinstance(spec, dict):
-        raise bad(f"arm '{name}' must be a table ([arms.{name}])")
-    _no_unknown(spec, _ARM_KEYS, f"arm '{name}' ", bad)
-    algo = spec.get("algo")
-    if algo not in AGENT_CONFIGS:
-        raise bad(f"arm '{name}': algo must be one of {', '.join(AGENT_CONFIGS)}, got {algo!r}")
-    overrides = spec.get("overrides", {})
-    if not isinstance(overrides, dict):
-        raise bad(f"arm '{name}': overrides must be a table of {AGENT_CONFIGS[algo].__name__} fields")
-    known = {f.name for f in fields(AGENT_CONFIGS[algo])}
-    _no_unknown(overrides, known, f"arm '{name}' overrides ", bad, f"a {AGENT_CONFIGS[algo].__name__} field")
-    try:
-        config = agent_config_for(algo, **overrides)
-    except (TypeError, ValueError) as exc:
-        raise bad(f"arm '{name}': {exc}") from None
-    folder = spec.get("folder", name)
-    if not isinstance(folder, str) or not folder.strip():
-        raise bad(f"arm '{name}': folder must be a path, got {folder!r}")
-    paired_with = spec.get("paired_with")
-    if paired_with is not None and not isinstance(paired_with, str):
-        raise bad(f"arm '{name}': paired_with must be an arm name, got {paired_with!r}")
-    return Arm(name, config, (root / folder).resolve(), overrides, paired_with)
-
-
-def reference_arm(sweep: Sweep, arm: Arm) -> Arm | None:
-    """The arm ``arm`` is paired with by seed: the one its ``paired_with`` names, else of the grid's arms of
-    its algorithm whose overrides are a part of its own (the shipped defaults: none), the nearest one;
-    None for a reference itself."""
-    if arm.paired_with is not None:
-        return next(a for a in sweep.arms if a.name == arm.paired_with)
-
-    def items(a: Arm) -> set:
-        return {(k, repr(v)) for k, v in a.overrides.items()}
-
-    below = [a for a in sweep.arms if a.agent_config.algo == arm.agent_config.algo and items(a) < items(arm)]
-    return max(below, key=lambda a: len(a.overrides), default=None)
-
-
-def _no_unknown(table: dict, known: set[str], where: str, bad, what: str = "a known field") -> None:
-    unknown = sorted(set(table) - known)
-    if unknown:
-        raise bad(f"{where}'{unknown[0]}' is not {what} (known: {', '.join(sorted(known))})")
-
-
-def one_arm(agent_config: DDPGConfig, train_config: TrainConfig, seeds: Sequence[int], root: str | Path) -> Sweep:
-    """``train --seeds``: one arm, its runs in ``root/seed<S>`` as always."""
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise SweepFileError(f"seeds must be distinct and at least one, got {list(seeds)}")
-    arm = Arm(agent_config.algo, agent_config, Path(root).resolve(), {})
-    return Sweep("train", train_config, tuple(seeds), (arm,))
+def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: Sequence[int], root: str | Path, *,
+                workers: int = 2, overwrite: bool = False, resume: bool = False, progress: bool = True) -> list[Path]:
+    """``train --seeds``: one arm, seed ``S`` in ``root/seed<S>``, ``workers`` at a time on the local backend.
+    Without ``resume`` a folder holding a run is refused (with ``overwrite``: emptied) before anything starts."""
+    grid = one_arm(agent_config, train_config, seeds, root)
+    if not resume:
+        for job in grid.jobs():
+            folder = runs.RunFolder(job.run_dir)
+            if job.run_dir.is_dir() and any(job.run_dir.iterdir()):
+                if not overwrite:
+                    folder.clear(overwrite=False)  # raises the usual one-line error
+                with folder.lock():
+                    folder.clear(overwrite=True)
+    return run_sweep(grid, workers=workers, progress=progress)
 
 
 # ---- the state of a run, read from its folder --------------------------------
-@dataclass(frozen=True)
-class RunProgress:
-    state: str                       # not started, running, stopped, complete
-    step: int
-    steps_per_second: float | None   # over the last episodes
-    last_eval: float | None          # mean return of the last deterministic evaluation
-    hosts: tuple[str, ...]           # every host it trained on, in order
-
-
-def run_progress(job: Job, probe_lock: bool = True) -> RunProgress:
-    run_dir = job.run_dir
-    if not (run_dir / runs.CONFIG).exists():
-        return RunProgress("not started", 0, None, None, ())
-    metadata = runs.read_json(run_dir / runs.METADATA) if (run_dir / runs.METADATA).exists() else {}
-    episodes = runs.read_csv(run_dir / runs.EPISODES) if (run_dir / runs.EPISODES).exists() else {}
-    evaluations = runs.read_csv(run_dir / runs.EVALUATIONS) if (run_dir / runs.EVALUATIONS).exists() else {}
-    steps, walls = episodes.get("step", np.array([])), episodes.get("wall_time", np.array([]))
-    step = int(max(metadata.get("step", 0), steps[-1] if len(steps) else 0))
-    rate = metadata.get("steps_per_second")
-    if len(steps) > 1:  # recent speed, not the whole run's average
-        k = max(len(steps) - 20, 0)
-        if walls[-1] > walls[k]:
-            rate = float((steps[-1] - steps[k]) / (walls[-1] - walls[k]))
-    means = evaluations.get("mean_return", np.array([]))
-    if runs.is_complete(run_dir, job.train_config.total_steps):
-        state = "complete"
-    else:
-        state = "running" if probe_lock and runs.is_locked(run_dir) else "stopped"
-    hosts = tuple(dict.fromkeys(e["host"] for e in metadata.get("ran_on", []))) \
-        or ((metadata["machine"]["host"],) if "host" in metadata.get("machine", {}) else ())
-    return RunProgress(state, step, rate, float(means[-1]) if len(means) else None, hosts)
+def run_state(job: Job, probe_lock: bool = True) -> runs.RunState:
+    return runs.RunFolder(job.run_dir).state(job.train_config.total_steps, probe_lock)
 
 
 def status_table(sweep: Sweep) -> str:
-    """The grid's state from the run folders alone (no scheduler needed): one line per run."""
-    header = f"{'arm':<20} {'seed':>4}  {'state':<11} {'step':>9} {'steps/s':>8} {'last eval':>9}  ran on"
+    """The grid's state from the run folders alone (no scheduler needed): one line per run, with the arm each
+    arm is paired with by seed (``grids.reference_arm``, the rule ``summary`` and the notebooks pair by)."""
+    header = (f"{'arm':<20} {'paired with':<12} {'seed':>4}  {'state':<11} {'step':>9} {'steps/s':>8} "
+              f"{'last eval':>9}  ran on")
     lines = [header]
+    arms = {arm.name: arm for arm in sweep.arms}
     for job in sweep.jobs():
-        p = run_progress(job)
+        p = run_state(job)
+        reference = reference_arm(sweep, arms[job.arm])
         rate = "-" if p.steps_per_second is None else f"{p.steps_per_second:.0f}"
         ev = "-" if p.last_eval is None else f"{p.last_eval:.1f}"
-        lines.append(f"{job.arm:<20} {job.seed:>4}  {p.state:<11} {p.step:>9,} {rate:>8} {ev:>9}  "
-                     f"{', '.join(p.hosts) or '-'}")
+        lines.append(f"{job.arm:<20} {reference.name if reference else '-':<12} {job.seed:>4}  {p.status:<11} "
+                     f"{p.step:>9,} {rate:>8} {ev:>9}  {', '.join(p.hosts) or '-'}")
     return "\n".join(lines)
 
 
@@ -373,11 +179,12 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
     jobs = _select(sweep.jobs(), only)
     todo = []
     for job in jobs:  # everything a run folder could refuse is asked here, before anything is written
-        if (job.run_dir / runs.CONFIG).exists():
+        folder = runs.RunFolder(job.run_dir)
+        if folder.started():
             check_same_settings(job.run_dir, job.agent_config, job.train_config)
-            if runs.is_complete(job.run_dir, job.train_config.total_steps):
+            if folder.is_complete(job.train_config.total_steps):
                 continue
-        elif runs.holds_something_else(job.run_dir):
+        elif folder.holds_something_else():
             raise SweepFileError(f"{job.run_dir} is not empty and holds no hw4lib run")
         todo.append(job)
     if not todo:
@@ -434,7 +241,7 @@ def _watch(futures: dict[Any, Job], jobs: list[Job], progress: bool) -> list[str
     try:
         while True:
             for job in stale:
-                bar, p = bars[job], run_progress(job, probe_lock=False)
+                bar, p = bars[job], run_state(job, probe_lock=False)
                 bar.update(p.step - bar.n)
                 rate = "" if p.steps_per_second is None else f"{p.steps_per_second:.0f} steps/s"
                 ev = "" if p.last_eval is None else f"eval {p.last_eval:.0f}"

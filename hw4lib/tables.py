@@ -9,7 +9,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import fields
 from typing import Any
 
+import numpy as np
+
+from .analysis import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SCORE_NAMES, Ablation, Estimate, GroupEstimates, \
+    Improvement, Spread, Summary
 from .config import field_help
+from .rollout import ValueBias
 from .runs import Run
 
 
@@ -221,3 +226,119 @@ def hyperparameter_table(run: Run) -> Table:
     header = ["field", "symbol", "value", "meaning"]  # a paragraph column for the long meanings
     return make_table(header, cells, latex_cells=latex_cells, caption=caption,
                       colspec=r"lllp{0.5\linewidth}", float_=True)
+
+
+# ---- the analysis's numbers as tables ------------------------------------------------
+def _steps_span(steps: tuple[int, ...]) -> str:
+    return "–" if not steps else f"{steps[0]:,}" if len(steps) == 1 else f"{steps[0]:,}–{steps[-1]:,}"
+
+
+def _interval(e: Estimate, digits: int = 1) -> str:
+    if not np.isfinite(e.point):
+        return "–"
+    bounds = f" [{e.low:.{digits}f}, {e.high:.{digits}f}]" if np.isfinite(e.low) else ""
+    return f"{e.point:.{digits}f}{bounds}"
+
+
+def _spread_text(values: np.ndarray, sign: str = "") -> str:
+    values = np.asarray(values, dtype=float)
+    std = f" ± {values.std(ddof=1):.1f}" if len(values) > 1 else ""
+    return f"{values.mean():{sign}.1f}{std}"
+
+
+def interval_table(estimates: Sequence[GroupEstimates]) -> Table:
+    """``analysis.interval_estimates``: per group, n and IQM and mean [95% CI] of both scores."""
+    header = ["runs", "last eval step", "n"] + [f"{score}: {stat} [95% CI]" for score in SCORE_NAMES
+                                                 for stat in ("IQM", "mean")]
+    cells = [[g.name, _steps_span(g.last_steps), str(g.n)]
+             + [_interval(g.scores[score][stat]) for score in SCORE_NAMES for stat in ("IQM", "mean")]
+             for g in estimates]
+    caption = ("IQM: interquartile mean over runs (scipy.stats.trim_mean, 25% cut from each end, rounded down: "
+               "1 of 5 runs, none of 3, so there IQM = mean); [95% CI]: "
+               f"percentile bootstrap over runs, {BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED} "
+               "(Agarwal et al. 2021); none for a single run. Final eval: the last deterministic evaluation; "
+               "last three: the mean of the last three.")
+    return make_table(header, cells, caption=caption)
+
+
+def improvement_table(found: Sequence[Improvement]) -> Table:
+    """``analysis.improvements``: P(X > Y) [95% CI] of both scores, and the paired t where paired."""
+    header = ["X over Y", "last eval step (X / Y)", "n (X / Y)"] + [f"P(X > Y), {s} [95% CI]" for s in SCORE_NAMES]
+    header.append("paired X - Y, last three: mean ± std (t, p)")
+    cells = []
+    for c in found:
+        row = [c.label, " / ".join(_steps_span(s) for s in c.last_steps), f"{c.n[0]} / {c.n[1]}"]
+        row += [_interval(c.probability[s], digits=2) for s in SCORE_NAMES]
+        t = c.paired
+        if t is None:
+            row.append("–")
+        else:
+            row.append(f"{t.mean:+.1f} ± {t.std:.1f} (t = {t.t:.2f}, p = {t.p:.2f})" if np.isfinite(t.t)
+                       else f"{t.mean:+.1f} ({t.n} seed{'s' if t.n > 1 else ''}, no t)")
+        cells.append(row)
+    caption = ("P(X > Y): over all pairs of an X run and a Y run, the share where X scores higher (ties "
+               "half; Agarwal et al. 2021), [95% CI]: percentile bootstrap resampling X and Y each within itself. "
+               "Paired: seed by seed, scipy.stats.ttest_rel, n - 1 degrees of freedom.")
+    return make_table(header, cells, caption=caption)
+
+
+def ablation_table(ablation: Ablation) -> Table:
+    """Per seed: each side's score and the seed-paired difference; then mean ± std over seeds."""
+    reference, arm = ablation.scores()
+    paired = arm - reference
+    header = ["seed", ablation.reference_name, ablation.label, "arm - reference"]
+    cells = [[str(seed), f"{r:.1f}", f"{a:.1f}", f"{d:+.1f}"]
+             for seed, r, a, d in zip(ablation.seeds, reference, arm, paired)]
+    difference, t = _spread_text(paired, "+"), ablation.paired().t
+    if np.isfinite(t):
+        difference += f" (t = {t:.2f})"
+    cells.append(["mean ± std", _spread_text(reference), _spread_text(arm), difference])
+    caption = (f"Ablation {ablation.name}: mean of the last three deterministic evaluations up to step "
+               f"{ablation.budget_steps:,}, per seed; std over seeds; t: paired t statistic of the differences.")
+    return make_table(header, cells, caption=caption)
+
+
+def spread_table(rows: Sequence[Spread], eval_episodes: int, last_steps: int) -> Table:
+    """``analysis.evaluation_spread``: count, mean, std, min, max and how many reached the threshold."""
+    threshold = rows[0].threshold
+    header = ["seed", "steps", "evaluations", "mean", "std", "min", "max", f"≥ {threshold:g}"]
+    cells = []
+    for r in rows:
+        name = "all seeds" if r.seed is None else str(r.seed)
+        steps = "" if r.seed is None else f"{r.first_step:,}–{r.last_step:,}"
+        if r.values.size == 0:
+            cells.append([name, steps, "0", "–", "–", "–", "–", "–"])
+            continue
+        std = r.values.std(ddof=1) if r.values.size > 1 else 0.0
+        cells.append([name, steps, str(r.values.size), f"{r.values.mean():.1f}", f"{std:.1f}",
+                      f"{r.values.min():.1f}", f"{r.values.max():.1f}", f"{r.reached}/{r.values.size}"])
+    caption = (f"Deterministic evaluations ({eval_episodes} episodes each) in the last {last_steps:,} env steps "
+               "of each run; std over those evaluations.")
+    return make_table(header, cells, caption=caption)
+
+
+def value_bias_table(rows: Sequence[ValueBias], episodes: int = 3, margin: int = 500) -> Table:
+    """``rollout.value_bias``: per seed, the critics' estimate against the return obtained, and the bias."""
+    header = ["seed", "step", "states", "critic estimate", "actual return", "bias", "bias / actual"]
+    cells = []
+    for r in rows:
+        if r.states == 0:
+            cells.append([str(r.seed), f"{r.step:,}", "0", "–", "–", "–", "–"])
+            continue
+        cells.append([str(r.seed), f"{r.step:,}", f"{r.states:,}", " / ".join(f"{e:.1f}" for e in r.estimate),
+                      f"{r.actual:.1f}", " / ".join(f"{b:+.1f}" for b in r.bias),
+                      " / ".join(f"{b / r.actual:+.0%}" for b in r.bias)])
+    caption = (f"Mean over the states of {episodes} deterministic episodes per seed (after a time-limit truncation "
+               f"the last {margin} states are left out). Critic estimate: Q(s, μ(s)), one value per critic; "
+               "actual return: the discounted return that followed each state.")
+    return make_table(header, cells, caption=caption)
+
+
+def summary_tables(s: Summary) -> list[Table]:
+    """``analysis.summary`` as tables: each arm against its reference, the interval estimates, the
+    probabilities of improvement (where there are comparisons)."""
+    found = [ablation_table(a) for a in s.ablations]
+    found.append(interval_table(s.estimates))
+    if s.comparisons:
+        found.append(improvement_table(s.comparisons))
+    return found

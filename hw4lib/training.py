@@ -8,13 +8,9 @@ that was never stopped.
 
 from __future__ import annotations
 
-import io
 import math
-import os
-import platform
 import signal
 import socket
-import subprocess
 import sys
 import threading
 import time
@@ -23,11 +19,13 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Union
 
+import gymnasium as gym
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
 from . import runs
+from .runs import RunFolder
 from .agents import DDPG, make_agent
 from .buffer import ReplayBuffer
 from .config import DDPGConfig, TrainConfig, differences
@@ -99,6 +97,11 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def _device_type(name: str) -> str:
+    """What a device setting means on this machine ('auto' resolved), without refusing a missing CUDA."""
+    return ("cuda" if torch.cuda.is_available() else "cpu") if name == "auto" else name
+
+
 def _cpu_flags() -> set[str] | None:
     """The CPU's feature flags from /proc/cpuinfo; None where it cannot be read (not Linux)."""
     try:
@@ -127,58 +130,15 @@ def _device_record(device: torch.device) -> str:
     return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
 
 
-def _git_commit() -> str:
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
-                             capture_output=True, text=True, timeout=5)
-        return out.stdout.strip() or "unknown"
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-def _metadata(train_config: TrainConfig) -> dict:
-    import gymnasium
-    try:
-        import mujoco
-        mujoco_version = mujoco.__version__
-    except ImportError:
-        mujoco_version = None
-    return {"seed": train_config.seed, "git_commit": _git_commit(),
-            "versions": {"python": platform.python_version(), "torch": torch.__version__,
-                         "gymnasium": gymnasium.__version__, "mujoco": mujoco_version, "numpy": np.__version__},
-            "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
-                        "cpus": os.cpu_count(), "torch_threads": train_config.torch_threads,
-                        "host": socket.gethostname()},
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "status": "running", "step": 0, "wall_time": 0.0}
-
-
-def prepare_run_dir(run_dir: Path, overwrite: bool) -> None:
-    """Refuse to mix runs: an existing run folder is replaced only with ``overwrite``.
-
-    ``train`` calls it inside ``runs.one_trainer``, which has already refused a path that is
-    not a folder and made a missing one."""
-    run_dir = Path(run_dir)
-    if runs.holds_something_else(run_dir):
-        raise runs.RunFolderError(f"{run_dir} is not empty and holds no hw4lib run; choose another --run-dir")
-    if run_dir.is_dir() and any(run_dir.iterdir()):
-        if not (run_dir / runs.CONFIG).exists():  # only what a run killed while starting left: start it anew
-            for leftover in run_dir.iterdir():
-                leftover.unlink()
-            return
-        if not overwrite:
-            raise runs.RunFolderError(f"{run_dir} already holds a run; use 'resume {run_dir}' or pass --overwrite")
-        for name in runs.RUN_FILES:  # only our own files; anything else the user put there stays
-            (run_dir / name).unlink(missing_ok=True)
-
-
+# ---- starting, continuing, extending -------------------------------------------
 def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
           overwrite: bool = False, progress: Progress = True) -> runs.Run:
     """Train a new run into ``run_dir`` and return it loaded."""
-    run_dir = Path(run_dir)
+    folder = RunFolder(run_dir)
     spec = _checked_spec(train_config)
-    with runs.one_trainer(run_dir):  # before anything is checked or replaced
-        prepare_run_dir(run_dir, overwrite)
-        return _start(run_dir, agent_config, train_config, spec, progress)
+    with folder.lock():  # before anything is checked or replaced
+        folder.clear(overwrite)
+        return _start(folder, agent_config, train_config, spec, progress)
 
 
 def run_to_budget(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
@@ -191,22 +151,26 @@ def run_to_budget(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: 
     which Dask does not stop), so a run is never trained twice at once. ``worker`` names
     where it runs, for ``ran_on`` in metadata.json.
     """
-    run_dir = Path(run_dir)
+    folder = RunFolder(run_dir)
     spec = _checked_spec(train_config)
-    with runs.one_trainer(run_dir, wait=True):
-        if not (run_dir / runs.CONFIG).exists():
-            prepare_run_dir(run_dir, overwrite=False)  # refuses a folder holding something else
-            return _start(run_dir, agent_config, train_config, spec, progress, worker)
-        check_same_settings(run_dir, agent_config, train_config)
-        return _continue(run_dir, train_config.total_steps, train_config.flush_denormals, progress, worker)
+    with folder.lock(wait=True):
+        if not folder.started():
+            folder.clear(overwrite=False)  # refuses a folder holding something else
+            return _start(folder, agent_config, train_config, spec, progress, worker)
+        check_same_settings(folder.path, agent_config, train_config)
+        return _continue(folder, train_config.total_steps, train_config.flush_denormals, progress, worker)
 
 
 def check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig) -> None:
     """A run continued by a sweep must have been started with the settings asked for now."""
-    # the budget may grow, and flushing (float speed, not the algorithm) may be switched on for the rest
-    old_train = replace(runs.read_train_config(run_dir), total_steps=train_config.total_steps,
+    folder = RunFolder(run_dir)
+    # the budget may grow, and flushing (float speed, not the algorithm) may be switched on for the rest;
+    # 'auto' is the device it resolves to here, so a run started with it continues on the same card
+    old_train = replace(folder.train_config(), total_steps=train_config.total_steps,
                         flush_denormals=train_config.flush_denormals)
-    for old, new in ((runs.read_agent_config(run_dir), agent_config), (old_train, train_config)):
+    old_train = replace(old_train, device=_device_type(old_train.device))
+    train_config = replace(train_config, device=_device_type(train_config.device))
+    for old, new in ((folder.agent_config(), agent_config), (old_train, train_config)):
         if old != new:
             diff = [f"{k}={a!r} (asked {b!r})" for k, (a, b) in differences(old, new).items()]
             raise UsageError(f"{run_dir} was trained with other settings: {', '.join(diff) or type(old).__name__}")
@@ -222,11 +186,11 @@ def _checked_spec(train_config: TrainConfig):
         env.close()
 
 
-def _start(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig, spec, progress: Progress,
+def _start(folder: RunFolder, agent_config: DDPGConfig, train_config: TrainConfig, spec, progress: Progress,
            worker: str | None = None) -> runs.Run:
-    runs.write_config(run_dir, agent_config, train_config, spec)
-    runs.write_json(run_dir / runs.METADATA, _metadata(train_config))
-    return _run_loop(run_dir, resume_from=None, progress=progress, worker=worker)
+    folder.write_config(agent_config, train_config, spec)
+    folder.begin(train_config)
+    return _run(folder, None, progress, worker)
 
 
 def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denormals: bool | None = None,
@@ -237,56 +201,41 @@ def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denorma
     to a run trained to that budget from the start. ``flush_denormals`` switches the
     subnormal flushing for the rest of an unfinished run (recorded in its metadata).
     """
-    run_dir = Path(run_dir)
-    runs.read_train_config(run_dir)  # a clear error for a missing or foreign folder, before it is locked
-    with runs.one_trainer(run_dir):
-        return _continue(run_dir, total_steps, flush_denormals, progress)
+    folder = RunFolder(run_dir)
+    folder.train_config()  # a clear error for a missing or foreign folder, before it is locked
+    with folder.lock():
+        return _continue(folder, total_steps, flush_denormals, progress)
 
 
-def _continue(run_dir: Path, total_steps: int | None, flush_denormals: bool | None, progress: Progress,
+def _continue(folder: RunFolder, total_steps: int | None, flush_denormals: bool | None, progress: Progress,
               worker: str | None = None) -> runs.Run:
-    cfg = runs.read_train_config(run_dir)
+    cfg = folder.train_config()
     new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
                   flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
     if new.total_steps < cfg.total_steps:
-        raise UsageError(f"{run_dir} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
+        raise UsageError(f"{folder} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
                          f"(asked for {new.total_steps})")
-    if new.total_steps == cfg.total_steps and runs.is_complete(run_dir, cfg.total_steps):
-        return runs.load_run(run_dir)  # finished: nothing is read but its records, nothing is written
-    checkpoint = runs.load_checkpoint(run_dir) if runs.has_checkpoint(run_dir) else None
-    if checkpoint is None and (run_dir / runs.FINAL).exists():  # committed results keep no checkpoint
-        raise runs.RunFolderError(f"{run_dir} is finished and holds no checkpoint to continue from "
+    if new.total_steps == cfg.total_steps and folder.is_complete(cfg.total_steps):
+        return folder.load()  # finished: nothing is read but its records, nothing is written
+    checkpoint = folder.load_checkpoint()
+    if checkpoint is None and folder.has_final():  # committed results keep no checkpoint
+        raise runs.RunFolderError(f"{folder} is finished and holds no checkpoint to continue from "
                                   f"(checkpoints are not committed), so it cannot be extended")
     finished = checkpoint is not None and checkpoint["state"]["step"] >= cfg.total_steps
     if checkpoint is not None and checkpoint["state"]["step"] < new.total_steps and not _at_episode_end(checkpoint):
         # a finished run's last checkpoint sits mid-episode (at its old total_steps); the one before it is at
         # an episode end, and continuing from there replays exactly what a longer run would have done
-        previous = run_dir / runs.PREVIOUS_CHECKPOINT
-        checkpoint = runs.load_trusted(previous) if previous.exists() else None
+        checkpoint = folder.load_previous_checkpoint()
         if checkpoint is not None and not _at_episode_end(checkpoint):
-            raise runs.RunFolderError(f"{run_dir} has no checkpoint at an episode end to continue from")
+            raise runs.RunFolderError(f"{folder} has no checkpoint at an episode end to continue from")
     if checkpoint is not None:
-        _check_device(run_dir, resolve_device(cfg.device))  # before anything is rewritten
+        _check_device(folder, resolve_device(cfg.device))  # before anything is rewritten
     if new.total_steps != cfg.total_steps or (new != cfg and not finished):
-        _record_extension(run_dir, new, checkpoint)
+        folder.record_extension(new, checkpoint["state"]["step"] if checkpoint else 0)
     if checkpoint is None:  # nothing to keep: say so, a user who typed `resume` expects to go on
-        why = "no checkpoint at an episode end" if runs.has_checkpoint(run_dir) else "stopped before its first one"
-        print(f"{run_dir}: no checkpoint to continue from ({why}); starting over from step 0", file=sys.stderr)
-    return _run_loop(run_dir, resume_from=checkpoint, progress=progress, worker=worker)
-
-
-def _record_extension(run_dir: Path, new: TrainConfig, checkpoint: dict | None) -> None:
-    """Rewrite the run's budget and flushing in config.json, and note the change in metadata.json."""
-    config = runs.read_json(run_dir / runs.CONFIG)
-    config["train"].update(total_steps=new.total_steps, flush_denormals=new.flush_denormals)
-    runs.write_json(run_dir / runs.CONFIG, config)
-    (run_dir / runs.FINAL).unlink(missing_ok=True)  # the run is no longer finished; rewritten at the new end
-    if (run_dir / runs.METADATA).exists():  # which code carried the run on, and from where
-        metadata = runs.read_json(run_dir / runs.METADATA)
-        extended = metadata.get("extended", []) + [{"git_commit": _git_commit(), "total_steps": new.total_steps,
-                                                    "flush_denormals": new.flush_denormals,
-                                                    "from_step": checkpoint["state"]["step"] if checkpoint else 0}]
-        runs.write_json(run_dir / runs.METADATA, {**metadata, "status": "running", "extended": extended})
+        why = "no checkpoint at an episode end" if folder.has_checkpoint() else "stopped before its first one"
+        print(f"{folder}: no checkpoint to continue from ({why}); starting over from step 0", file=sys.stderr)
+    return _run(folder, checkpoint, progress, worker)
 
 
 def _at_episode_end(checkpoint: dict) -> bool:
@@ -294,182 +243,235 @@ def _at_episode_end(checkpoint: dict) -> bool:
     return state["step"] == 0 or (bool(state["episodes"]) and state["episodes"][-1][1] == state["step"])
 
 
-def _run_loop(run_dir: Path, resume_from: dict | None, progress: Progress, worker: str | None = None) -> runs.Run:
-    agent_config, cfg = runs.read_agent_config(run_dir), runs.read_train_config(run_dir)
-    device = resolve_device(cfg.device)
-    from_step = resume_from["state"]["step"] if resume_from is not None else 0
-    if from_step < cfg.total_steps:
-        _record_where(run_dir, device, from_step, worker)
-    if from_step < cfg.total_steps and (warning := bf16_warning(agent_config, device)):
-        print(warning, file=sys.stderr)
-    env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
-    try:
-        with numerics(cfg):
-            return _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress, device)
-    finally:
-        env.close()
-        eval_env.close()
-
-
-def _check_device(run_dir: Path, device: torch.device) -> None:
+def _check_device(folder: RunFolder, device: torch.device) -> None:
     """A run resumes only on the device type it started on: CUDA and CPU kernels round differently,
     so a run continued on the other would no longer be the run its first steps belong to."""
-    metadata = runs.read_json(run_dir / runs.METADATA) if (run_dir / runs.METADATA).exists() else {}
-    started_on = metadata.get("ran_on", [{"device": "cpu"}])[0]["device"]  # runs from before ran_on: CPU
+    started_on = folder.started_on()
     if (started_on == "cpu") != (device.type == "cpu"):
-        raise runs.RunFolderError(f"{run_dir} started on {started_on} and would continue on "
+        raise runs.RunFolderError(f"{folder} started on {started_on} and would continue on "
                                   f"{_device_record(device)}; a run resumes only on the device type it started "
                                   f"on (--device {'cpu' if started_on == 'cpu' else 'cuda'})")
 
 
-def _record_where(run_dir: Path, device: torch.device, from_step: int, worker: str | None) -> None:
-    """Append where this stretch of the run trains (host, worker, process, device, first step) to ``ran_on``."""
-    metadata = runs.read_json(run_dir / runs.METADATA)
-    entry = {"host": socket.gethostname(), "worker": worker, "pid": os.getpid(), "device": _device_record(device),
-             "from_step": from_step, "at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-    runs.write_json(run_dir / runs.METADATA, {**metadata, "ran_on": metadata.get("ran_on", []) + [entry]})
+# ---- the loop --------------------------------------------------------------------
+class _Bar:
+    """The progress shown every 100 steps: a tqdm bar, a caller's ``report(step, text)``, or nothing."""
+
+    def __init__(self, progress: Progress, total: int, initial: int, desc: str):
+        self.report = progress if callable(progress) else None
+        self.bar = tqdm(total=total, initial=initial, disable=not progress or self.report is not None, unit="step",
+                        dynamic_ncols=True, desc=desc, mininterval=0.5, smoothing=0.05)
+
+    def show(self, step: int, text: str) -> None:
+        if self.report is not None:
+            self.report(step, text)
+        else:
+            self.bar.update(step - self.bar.n)
+            self.bar.set_postfix_str(text, refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
-def _loop(run_dir, agent_config, cfg, env, eval_env, resume_from, progress, device) -> runs.Run:
+@dataclass
+class Trainer:
+    """What the loop carries from step to step, and the steps it takes: act, store, update, evaluate, the end
+    of an episode, checkpoint, close. The loop (``_loop``) only calls them in the algorithm's order."""
+
+    folder: RunFolder
+    agent_config: DDPGConfig
+    cfg: TrainConfig
+    agent: DDPG
+    buffer: ReplayBuffer
+    env: gym.Env
+    eval_env: gym.Env
+    warmup_rng: np.random.Generator   # uniform actions during learning_starts
+    eval_seeds: list[int]             # the same start states at every evaluation
+    state: LoopState
+    metadata: dict
+    saved_at: int | None              # the step a resume would continue from; None: no checkpoint yet
+    clock: float = field(default_factory=time.perf_counter)  # wall time counts from here
+    episode_return: float = 0.0
+    episode_length: int = 0
+
+    def wall(self) -> float:
+        return self.state.wall_time + time.perf_counter() - self.clock
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """a_t in the unit box: uniform during the warm-up, else Π_A(μ(s_t) + N(0, σ²I))."""
+        if self.state.step < self.agent_config.learning_starts:
+            return self.warmup_rng.uniform(-1.0, 1.0, self.agent.spec.act_dim).astype(np.float32)
+        return self.agent.act_unit(obs, explore=True)
+
+    def store(self, obs, unit_action, reward, next_obs, terminated: bool) -> None:
+        # s'_t is the real next observation even on truncation; only `terminated` stops bootstrapping
+        self.buffer.add(obs, unit_action, reward, next_obs, terminated)
+        self.state.step += 1
+        self.episode_return += float(reward)
+        self.episode_length += 1
+
+    def update(self) -> None:
+        info = self.agent.update(self.buffer.sample(self.agent_config.batch_size))
+        _check_update(self.agent, info, self.state.step, self.folder)
+
+    def evaluate(self) -> None:
+        returns = evaluate(self.agent, self.eval_env, self.eval_seeds)
+        row = (self.state.step, float(returns.mean()), float(returns.std()), ";".join(f"{r:.3f}" for r in returns),
+               round(self.wall(), 3))
+        self.state.evaluations.append(row)
+        self.folder.append_evaluation(row)
+
+    def end_episode(self) -> None:
+        self.state.episode += 1
+        row = (self.state.episode, self.state.step, round(self.episode_return, 6), self.episode_length,
+               round(self.wall(), 3))
+        self.state.episodes.append(row)
+        self.folder.append_episode(row)
+        self.episode_return, self.episode_length = 0.0, 0
+
+    def checkpoint_due(self) -> bool:
+        return self.state.step - self.state.last_checkpoint >= self.cfg.checkpoint_every
+
+    def checkpoint(self, status: str) -> None:
+        """Everything a resume needs, at an episode end: the agent, the buffer, every generator, the records."""
+        self.saved_at = self.state.step
+        _check_parameters(self.agent, self.state.step)  # never save a checkpoint that cannot be resumed
+        self.state.wall_time, self.clock = self.wall(), time.perf_counter()
+        self.folder.write_records(self.state.episodes, self.state.evaluations)
+        self.folder.save_checkpoint({"agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
+                                     "warmup_rng": self.warmup_rng.bit_generator.state,
+                                     "env_rng": self.env.unwrapped.np_random.bit_generator.state,
+                                     "state": self.state.as_dict()})
+        self.folder.record_progress(self.metadata, status, self.state.step, self.state.wall_time)
+
+    def close(self, save_checkpoint: bool = True) -> None:
+        """The run at its budget: final weights, then (with ``save_checkpoint``) the last checkpoint, then
+        "complete". A kill between any two leaves the run open, and the next resume closes it here."""
+        _check_parameters(self.agent, self.state.step)
+        self.folder.write_final({"actor": self.agent.actor.state_dict(), "critic": self.agent.critic.state_dict()})
+        self.state.last_checkpoint = self.state.step
+        if save_checkpoint:
+            self.checkpoint("complete")
+        else:  # the checkpoint at the budget is saved: only its records and the status are left to write
+            self.folder.write_records(self.state.episodes, self.state.evaluations)
+            self.folder.record_progress(self.metadata, "complete", self.state.step, self.state.wall_time)
+
+    def status_text(self) -> str:
+        last_eval = self.state.evaluations[-1][1] if self.state.evaluations else float("nan")
+        last_return = self.state.episodes[-1][2] if self.state.episodes else float("nan")
+        return f"episode {self.state.episode} return {last_return:.0f} eval {last_eval:.0f}"
+
+
+def _run(folder: RunFolder, resume_from: dict | None, progress: Progress, worker: str | None = None) -> runs.Run:
+    agent_config, cfg = folder.agent_config(), folder.train_config()
+    device = resolve_device(cfg.device)
+    from_step = resume_from["state"]["step"] if resume_from is not None else 0
+    if from_step < cfg.total_steps:
+        folder.record_stretch(_device_record(device), from_step, worker)
+        if warning := bf16_warning(agent_config, device):
+            print(warning, file=sys.stderr)
+    env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
+    try:
+        with numerics(cfg):
+            trainer, obs = _trainer(folder, agent_config, cfg, env, eval_env, resume_from, device)
+            if trainer.state.step >= cfg.total_steps:  # killed after its last checkpoint, before it was closed
+                trainer.close(save_checkpoint=False)
+            else:
+                _train_to_budget(trainer, obs, progress)
+    finally:
+        env.close()
+        eval_env.close()
+    return folder.load()
+
+
+def _trainer(folder: RunFolder, agent_config: DDPGConfig, cfg: TrainConfig, env: gym.Env, eval_env: gym.Env,
+             resume_from: dict | None, device: torch.device) -> tuple[Trainer, np.ndarray]:
+    """A fresh run's working set, or the checkpoint's restored; and the first observation."""
     spec = env_spec(env, cfg.env_id)
     agent = make_agent(spec, agent_config, cfg.seed, device=device)
     buffer = ReplayBuffer(spec.obs_dim, spec.act_dim, agent_config.buffer_size, seed=cfg.seed + 2, device=device)
-    warmup_rng = np.random.default_rng(cfg.seed + 3)  # uniform actions during learning_starts
-    state = LoopState()
-    metadata = runs.read_json(run_dir / runs.METADATA)
-
+    trainer = Trainer(folder, agent_config, cfg, agent, buffer, env, eval_env, np.random.default_rng(cfg.seed + 3),
+                      evaluation_seeds(cfg.seed, cfg.eval_episodes), LoopState(), folder.metadata(),
+                      saved_at=None if resume_from is None else resume_from["state"]["step"])
     obs, _ = env.reset(seed=cfg.seed)
     if resume_from is not None:
-        if resume_from["state"]["step"] >= cfg.total_steps:
-            return runs.load_run(run_dir)  # nothing left to do
         agent.load_state_dict(resume_from["agent"])
         buffer.load_state_dict(resume_from["buffer"])
-        warmup_rng.bit_generator.state = resume_from["warmup_rng"]
-        state = LoopState(**resume_from["state"])
+        trainer.warmup_rng.bit_generator.state = resume_from["warmup_rng"]
+        trainer.state = LoopState(**resume_from["state"])
         env.unwrapped.np_random.bit_generator.state = resume_from["env_rng"]
         obs, _ = env.reset()  # checkpoints sit at episode ends: the next episode starts here
     # rows appended after the last checkpoint (or, on a fresh start, by a run stopped before its
     # first checkpoint) are dropped: the CSVs restart from the checkpoint's records
-    _write_records(run_dir, state)
+    folder.write_records(trainer.state.episodes, trainer.state.evaluations)
+    return trainer, obs
 
-    seeds = evaluation_seeds(cfg.seed, cfg.eval_episodes)
-    started = time.perf_counter()
-    wall = lambda: state.wall_time + time.perf_counter() - started  # noqa: E731
-    episode_return, episode_length = 0.0, 0
-    last_eval = state.evaluations[-1][1] if state.evaluations else float("nan")
-    last_return = state.episodes[-1][2] if state.episodes else float("nan")
-    report = progress if callable(progress) else None
-    bar = tqdm(total=cfg.total_steps, initial=state.step, disable=not progress or report is not None, unit="step",
-               dynamic_ncols=True, desc=f"{agent_config.algo} seed {cfg.seed}", mininterval=0.5, smoothing=0.05)
-    saved_at = state.step if resume_from is not None else None  # where a resume would continue from
-    stop, stopped, told = _StopAtEpisodeEnd(), False, False
 
-    def checkpoint(status: str) -> None:
-        nonlocal started, saved_at
-        saved_at = state.step
-        _check_parameters(agent, state.step)  # never save a checkpoint that cannot be resumed
-        state.wall_time, started = wall(), time.perf_counter()  # wall time now counts from here
-        _write_records(run_dir, state)
-        runs.save_checkpoint(run_dir, {"agent": agent.state_dict(), "buffer": buffer.state_dict(),
-                                       "warmup_rng": warmup_rng.bit_generator.state,
-                                       "env_rng": env.unwrapped.np_random.bit_generator.state,
-                                       "state": state.as_dict()})
-        metadata.update(status=status, step=state.step, wall_time=round(state.wall_time, 3),
-                        steps_per_second=round(state.step / max(state.wall_time, 1e-9), 1))
-        runs.write_json(run_dir / runs.METADATA, metadata)
-
-    with stop:  # the handler is back to the caller's however the loop ends
-        try:
-            while state.step < cfg.total_steps:
-                if stop.asked and not told:
-                    told = True
-                    tqdm.write(f"Ctrl-C at step {state.step}: finishing episode {state.episode + 1}, then a checkpoint "
-                               f"and stop (Ctrl-C again stops at once)", file=sys.stderr)
-                if state.step < agent_config.learning_starts:
-                    unit_action = warmup_rng.uniform(-1.0, 1.0, spec.act_dim).astype(np.float32)
-                else:
-                    unit_action = agent.act_unit(obs, explore=True)
-                next_obs, reward, terminated, truncated, _ = env.step(agent.scaler.to_env(unit_action))
-                # s'_t is the real next observation even on truncation; only `terminated` stops bootstrapping
-                buffer.add(obs, unit_action, reward, next_obs, terminated)
-                state.step += 1
-                episode_return += float(reward)
-                episode_length += 1
-
-                if state.step > agent_config.learning_starts:
-                    info = agent.update(buffer.sample(agent_config.batch_size))
-                    _check_update(agent, info, state.step, run_dir)
-
-                if state.step % cfg.eval_every == 0 or state.step == cfg.total_steps:
-                    returns = evaluate(agent, eval_env, seeds)
-                    last_eval = float(returns.mean())
-                    row = (state.step, last_eval, float(returns.std()), ";".join(f"{r:.3f}" for r in returns),
-                           round(wall(), 3))
-                    state.evaluations.append(row)
-                    runs.append_csv_row(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, row)
-
-                if terminated or truncated:
-                    state.episode += 1
-                    last_return = episode_return
-                    row = (state.episode, state.step, round(episode_return, 6), episode_length, round(wall(), 3))
-                    state.episodes.append(row)
-                    runs.append_csv_row(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, row)
-                    due = state.step - state.last_checkpoint >= cfg.checkpoint_every
-                    if (due or stop.asked) and state.step < cfg.total_steps:
-                        if due:  # an extra checkpoint on Ctrl-C leaves the schedule as an uninterrupted run's
-                            state.last_checkpoint = state.step
-                        checkpoint("stopped" if stop.asked else "running")
-                        if stop.asked:  # before env.reset: the checkpoint's env RNG starts the next episode on resume
-                            stopped = True
-                            break
-                    obs, _ = env.reset()
-                    episode_return, episode_length = 0.0, 0
-                else:
-                    obs = next_obs
-
-                if state.step % 100 == 0 or state.step == cfg.total_steps:
-                    status = f"episode {state.episode} return {last_return:.0f} eval {last_eval:.0f}"
-                    if report is not None:
-                        report(state.step, status)
-                    else:
-                        bar.update(state.step - bar.n)
-                        bar.set_postfix_str(status, refresh=False)
-        except KeyboardInterrupt:  # a second Ctrl-C (or one over a handler of the caller's): at once
-            bar.close()
-            if saved_at is None:
-                where = "no checkpoint yet, so 'resume' starts over from step 0"
-            else:
-                where = f"the steps since the checkpoint at step {saved_at} are lost; continue with: " \
-                        f"python -m hw4lib resume {run_dir}"
-            print(f"stopped at once at step {state.step}; {where}", file=sys.stderr)
-            raise
-    bar.close()
+def _train_to_budget(trainer: Trainer, obs: np.ndarray, progress: Progress) -> None:
+    """The loop with its progress bar and Ctrl-C handling around it; the bar closes however it ends."""
+    cfg, state = trainer.cfg, trainer.state
+    bar = _Bar(progress, cfg.total_steps, state.step, f"{trainer.agent_config.algo} seed {cfg.seed}")
+    try:
+        with _StopAtEpisodeEnd() as stop:  # the handler is back to the caller's however the loop ends
+            stopped = _loop(trainer, obs, stop, bar)
+    except KeyboardInterrupt:  # a second Ctrl-C (or one over a handler of the caller's): at once
+        bar.close()
+        if trainer.saved_at is None:
+            where = "no checkpoint yet, so 'resume' starts over from step 0"
+        else:
+            where = f"the steps since the checkpoint at step {trainer.saved_at} are lost; continue with: " \
+                    f"python -m hw4lib resume {trainer.folder}"
+        print(f"stopped at once at step {state.step}; {where}", file=sys.stderr)
+        raise
+    finally:
+        bar.close()
     if stopped:
         print(f"stopped at step {state.step}, the end of episode {state.episode}, with a checkpoint; continue with: "
-              f"python -m hw4lib resume {run_dir}", file=sys.stderr)
+              f"python -m hw4lib resume {trainer.folder}", file=sys.stderr)
         raise TrainingStopped(f"stopped at step {state.step}")
-
-    _check_parameters(agent, state.step)
-    # final weights first: a kill between the two leaves an older checkpoint, whose resume rewrites them
-    runs.atomic_write_bytes(run_dir / runs.FINAL, _final_weights(agent))
-    state.last_checkpoint = state.step
-    checkpoint("complete")
-    return runs.load_run(run_dir)
+    trainer.close()
 
 
-def _write_records(run_dir: Path, state: LoopState) -> None:
-    runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, state.episodes)
-    runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, state.evaluations)
+def _loop(t: Trainer, obs: np.ndarray, stop: _StopAtEpisodeEnd, bar: _Bar) -> bool:
+    """Algorithms 1 and 2, one env step per iteration. True: stopped by Ctrl-C at an episode end."""
+    state, cfg, told = t.state, t.cfg, False
+    while state.step < cfg.total_steps:
+        if stop.asked and not told:
+            told = True
+            tqdm.write(f"Ctrl-C at step {state.step}: finishing episode {state.episode + 1}, then a checkpoint "
+                       f"and stop (Ctrl-C again stops at once)", file=sys.stderr)
+        unit_action = t.act(obs)                                                      # act
+        next_obs, reward, terminated, truncated, _ = t.env.step(t.agent.scaler.to_env(unit_action))
+        t.store(obs, unit_action, reward, next_obs, terminated)                      # store
+        if state.step > t.agent_config.learning_starts:
+            t.update()                                                                # update
+        if state.step % cfg.eval_every == 0 or state.step == cfg.total_steps:
+            t.evaluate()                                                              # evaluate
+        if terminated or truncated:                                                   # end of episode
+            t.end_episode()
+            due = t.checkpoint_due()
+            if (due or stop.asked) and state.step < cfg.total_steps:                  # checkpoint
+                if due:  # an extra checkpoint on Ctrl-C leaves the schedule as an uninterrupted run's
+                    state.last_checkpoint = state.step
+                t.checkpoint("stopped" if stop.asked else "running")
+                if stop.asked:  # before env.reset: the checkpoint's env RNG starts the next episode on resume
+                    return True
+            obs, _ = t.env.reset()
+        else:
+            obs = next_obs
+        if state.step % 100 == 0 or state.step == cfg.total_steps:
+            bar.show(state.step, t.status_text())
+    return False
 
 
-def _check_update(agent: DDPG, info: dict[str, float], step: int, run_dir: Path) -> None:
+def _check_update(agent: DDPG, info: dict[str, float], step: int, folder: RunFolder) -> None:
     """After every update: its losses and Q, and the parameters it just stepped, are finite. The parameters
     in one fused norm pass and one sync (about 1.5% of a Hopper update); a sum of norms that overflows
     (weights past ~1e19) is told apart from a real NaN or inf by the exact check that names the network."""
     for key, name in (("critic_loss", "critic loss"), ("q", "Q value"), ("actor_loss", "actor loss")):
         if key in info and not math.isfinite(info[key]):  # actor_loss: only on updates that step the actor
             raise NumericalError(f"non-finite {name} at step {step} ({key}={info[key]}); "
-                                 f"the last good checkpoint is kept in {run_dir}")
+                                 f"the last good checkpoint is kept in {folder}")
     stepped = [("critic", agent.critic)] + ([("actor", agent.actor)] if "actor_loss" in info else [])
     with torch.no_grad():
         if math.isfinite(torch.stack(torch._foreach_norm([p for _, m in stepped for p in m.parameters()])).sum()):
@@ -477,16 +479,10 @@ def _check_update(agent: DDPG, info: dict[str, float], step: int, run_dir: Path)
     for name, module in stepped:
         if not all(torch.isfinite(p).all() for p in module.parameters()):
             raise NumericalError(f"non-finite {name} parameter at step {step}, after its update; "
-                                 f"the last good checkpoint is kept in {run_dir}")
+                                 f"the last good checkpoint is kept in {folder}")
 
 
 def _check_parameters(agent: DDPG, step: int) -> None:
     for name, module in (("actor", agent.actor), ("critic", agent.critic)):
         if not all(torch.isfinite(p).all() for p in module.parameters()):
             raise NumericalError(f"non-finite {name} parameter at step {step}")
-
-
-def _final_weights(agent: DDPG) -> bytes:
-    buffer = io.BytesIO()
-    torch.save({"actor": agent.actor.state_dict(), "critic": agent.critic.state_dict()}, buffer)
-    return buffer.getvalue()

@@ -7,6 +7,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # `tests.fake_envs:...` env ids import from the repo root
     sys.path.insert(0, str(ROOT))
 
+from tests.helpers import environment  # noqa: E402
+
 
 @pytest.fixture
 def tiny_td3():
@@ -27,28 +29,15 @@ def executed_notebooks(tmp_path_factory):
     """Every notebook executed once, headless, with the smoke budget: (build dir, {name: (notebook, seconds)}).
 
     Shared by the notebook tests and the report test, which reuses them with ``execute=False``."""
-    import os
     import time
 
     from hw4lib.report import NOTEBOOKS, execute_notebook
 
     out_dir = tmp_path_factory.mktemp("report-build")
-    saved = {k: os.environ.get(k) for k in SMOKE_ENV}
-    for k, v in SMOKE_ENV.items():  # the kernels inherit the environment
-        if v is None:
-            os.environ.pop(k, None)
-        else:
-            os.environ[k] = v
-    try:
-        notebooks = {}
+    notebooks = {}
+    with environment(SMOKE_ENV):  # the kernels inherit the environment
         for name in NOTEBOOKS:
             start = time.perf_counter()
             nb = execute_notebook(ROOT / "notebooks" / name, out_dir / "executed" / name)
             notebooks[name] = (nb, time.perf_counter() - start)
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
     return out_dir, notebooks

@@ -6,6 +6,7 @@ KILL_POINT is where the process dies, the N-th time it gets there:
   checkpoint-write  halfway through writing checkpoint.pt's temporary file
   evaluation        at the start of an evaluation (mid-episode in the training env)
   episode-row       right after a training episode's CSV row is appended
+  close             after the closing checkpoint is saved, before metadata.json says "complete"
   sigint            SIGINT (Ctrl-C) to itself at the start of an evaluation; the run goes on to its episode end
   sigint-twice      two SIGINTs there: the second stops at once
 
@@ -74,6 +75,15 @@ def die_at(point: str, n: int) -> None:
                 die()
 
         runs.append_csv_row = row
+    elif point == "close":
+        real_json = runs.write_json
+
+        def write(path, data):
+            if Path(path).name == runs.METADATA and data.get("status") == "complete" and hit():
+                die()
+            real_json(path, data)
+
+        runs.write_json = write
     else:
         raise SystemExit(f"unknown kill point {point}")
 

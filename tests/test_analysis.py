@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import csv
 import itertools
-import shutil
-import subprocess
 from pathlib import Path
 
 import matplotlib
@@ -18,9 +16,10 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from scipy import stats  # noqa: E402
 
-from hw4lib import analysis, plotting  # noqa: E402
+from hw4lib import analysis, plotting, tables  # noqa: E402
 from hw4lib import runs as run_folders  # noqa: E402
 from hw4lib.cli import main  # noqa: E402
+from tests.helpers import assert_latex_compiles, skip_without_xelatex  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
 needs_results = pytest.mark.skipif(not (RESULTS / "td3").is_dir() or not (RESULTS / "ddpg").is_dir(),
@@ -147,7 +146,7 @@ def test_run_scores_and_interval_table_on_the_committed_runs() -> None:
     short = run_folders.up_to(runs[0], 100_000)  # a run still short of 300k is left out there, counted at 100k
     assert len(analysis.run_scores([*runs, short], 300_000)[0]) == len(hand)
     assert analysis.run_scores([*runs, short], 100_000)[0][-1] == evaluations_up_to(runs[0].run_dir, 100_000)[-1]
-    table = analysis.interval_table({"TD3": runs}, step=300_000)
+    table = tables.interval_table(analysis.interval_estimates({"TD3": runs}, step=300_000))
     low, high = analysis.bootstrap_ci(final)
     cells = row(table, "TD3")
     assert cells[2] == str(len(hand)) and cells[3] == f"{hand_iqm(final):.1f} [{low:.1f}, {high:.1f}]"
@@ -155,7 +154,7 @@ def test_run_scores_and_interval_table_on_the_committed_runs() -> None:
     assert r"final eval: IQM [95\% CI]" in table.latex
     ddpg = run_folders.load_runs(RESULTS / "ddpg")
     with pytest.raises(ValueError, match="same seeds"):
-        analysis.improvement_table([("paired, wrong seeds", runs[:2], ddpg[1:3], True)], step=300_000)
+        analysis.improvements([("paired, wrong seeds", runs[:2], ddpg[1:3], True)], step=300_000)
 
 
 @needs_results
@@ -164,24 +163,24 @@ def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(t
     assert main(["summary", str(RESULTS), "--at-step", "300000", "--figure", str(tmp_path / "f.png")]) == 0
     out = capsys.readouterr().out
     head, new = out.split("### Interval estimates over runs (at step 300,000; runs short of it left out)\n")
-    assert "### TD3 (" in head and "Ablation td3-online" in head  # the per-seed tables are still there, first
+    assert "### td3 (" in head and "Ablation td3-online" in head  # the per-seed tables are still there, first
     scores = {}  # from the CSVs: final and last-three score at 300k of every seed folder with an evaluation by then
-    for name, folder in (("TD3", RESULTS / "td3"), ("DDPG", RESULTS / "ddpg"), ("online", RESULTS / "ablations" /
+    for name, folder in (("td3", RESULTS / "td3"), ("ddpg", RESULTS / "ddpg"), ("online", RESULTS / "ablations" /
                                                                                  "td3-online")):
         evaluations = {p.name: evaluations_up_to(p, 300_000) for p in sorted(folder.glob("seed*"))}
         scores[name] = {seed: (ev[-1], np.mean(ev[-3:])) for seed, ev in evaluations.items()
                         if reached(folder / seed, 300_000)}  # a run still short of 300k is left out
-    for name in ("TD3", "DDPG"):
+    for name in ("td3", "ddpg"):
         finals = np.array([final for final, _ in scores[name].values()])
         assert row(new, name)[2] == str(len(finals)) and row(new, name)[3].startswith(f"{hand_iqm(finals):.1f} [")
     poi = np.mean([1.0 if a > b else 0.5 if a == b else 0.0
-                   for a, _ in scores["TD3"].values() for b, _ in scores["DDPG"].values()])
-    assert row(new, "TD3 over DDPG")[3].startswith(f"{poi:.2f} [")
+                   for a, _ in scores["td3"].values() for b, _ in scores["ddpg"].values()])
+    assert row(new, "td3 over ddpg")[3].startswith(f"{poi:.2f} [")
     # the arm against the reference runs of the same seeds, those of both that reached 300k (an evaluation there)
-    paired = [seed for seed in scores["online"] if seed in scores["TD3"]]
-    d = np.array([scores["online"][s][1] - scores["TD3"][s][1] for s in paired])
+    paired = [seed for seed in scores["online"] if seed in scores["td3"]]
+    d = np.array([scores["online"][s][1] - scores["td3"][s][1] for s in paired])
     t = d.mean() / (d.std(ddof=1) / np.sqrt(len(d)))
-    online = row(new, "td3-online over TD3")
+    online = row(new, "td3-online over td3")
     assert online[2] == f"{len(d)} / {len(d)}" and online[5].startswith(f"{d.mean():+.1f} ± {d.std(ddof=1):.1f}")
     assert f"(t = {t:.2f}, p = " in online[5]
     assert "td3-learning-starts-0" not in new  # it stopped at 100k
@@ -191,19 +190,12 @@ def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(t
 
 
 @needs_results
-@pytest.mark.skipif(shutil.which("xelatex") is None, reason="xelatex is not installed")
 def test_tables_latex_compiles_without_missing_characters(tmp_path) -> None:
+    skip_without_xelatex()  # before loading the runs
     td3, ddpg = run_folders.load_runs(RESULTS / "td3"), run_folders.load_runs(RESULTS / "ddpg")
-    tables = [analysis.interval_table({"DDPG": ddpg, "TD3": td3}, step=300_000),
-              analysis.improvement_table([("TD3 over DDPG", td3, ddpg, False), ("TD3 over itself", td3, td3, True)],
-                                         step=300_000)]
-    document = "\n".join([r"\documentclass{article}", r"\usepackage{fontspec}", r"\usepackage{adjustbox}",
-                          r"\setmainfont{DejaVu Serif}", r"\begin{document}", *(t.latex for t in tables),
-                          r"\end{document}"])
-    (tmp_path / "tables.tex").write_text(document)
-    proc = subprocess.run(["xelatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stdout[-2000:]
-    assert "Missing character" not in (tmp_path / "tables.log").read_text()
+    found = [tables.interval_table(analysis.interval_estimates({"DDPG": ddpg, "TD3": td3}, step=300_000)),
+             tables.improvement_table(analysis.improvements([("TD3 over DDPG", td3, ddpg, False),
+                                                             ("TD3 over itself", td3, td3, True)], step=300_000))]
+    assert_latex_compiles(tmp_path, *(t.latex for t in found))
     n = len(analysis.run_scores(td3, 300_000)[0])
-    assert f"| +0.0 ({n} seeds, no t) |" in tables[1]  # identical runs: zero spread, no t statistic
+    assert f"| +0.0 ({n} seeds, no t) |" in found[1]  # identical runs: zero spread, no t statistic

@@ -200,19 +200,27 @@ def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_p
     config["agent"]["behavior_actor"] = "online"
     (arm / "config.json").write_text(json.dumps(config))
     capsys.readouterr()
+    figure = tmp_path / "figures" / "f.png"
 
-    assert main(["summary", str(root)]) == 0
+    assert main(["summary", str(root), "--figure", str(figure)]) == 0
     out = capsys.readouterr().out
-    assert "### TD3 (1 seed)" in out and "| seed | final eval return, at step |" in out
+    assert "### td3 (1 seed)" in out and "| seed | final eval return, at step |" in out
+    assert "Ablation td3-online" not in out  # no grid says what the arm is paired with
+    grid = ('env = "Pendulum-v1"\ntotal_steps = 400\nseeds = [0]\nroot = "../.."\n[arms.td3]\nalgo = "td3"\n'
+            '[arms.td3-online]\nalgo = "td3"\nfolder = "ablations/td3-online"\n'
+            'overrides = { behavior_actor = "online" }\n')
+    (arm.parent / "sweep-grid.toml").write_text(grid)  # the pairing, said as a sweep says it
+    assert main(["summary", str(root), "--figure", str(figure)]) == 0
+    out = capsys.readouterr().out
     assert "Ablation td3-online: mean of the last three deterministic evaluations up to step 400" in out
     assert "| mean ± std |" in out and out.count("| +0.0 |") == 2  # the same files on both sides: seed, mean
-    assert (root / "hopper.png").stat().st_size > 0
-    assert main(["summary", str(root), "--at-step", "200"]) == 0
+    assert figure.stat().st_size > 0 and sorted(p.name for p in root.iterdir()) == ["ablations", "td3"]
+    assert main(["summary", str(root), "--at-step", "200", "--figure", str(figure)]) == 0
     out = capsys.readouterr().out
-    assert "### TD3 (1 seed, at step 200)" in out
+    assert "### td3 (1 seed, at step 200)" in out
     assert re.search(r"^\| 0 \| -?[0-9.]+ at 0\.2k \|", out, re.M)  # the cut run's last evaluation: step 200
     assert "Ablation td3-online: mean of the last three deterministic evaluations up to step 200," in out
-    assert main(["summary", str(root), "--at-step", "500"]) == 0  # past the arm's end: no ablation table
+    assert main(["summary", str(root), "--at-step", "500", "--figure", str(figure)]) == 0  # past the arm's end
     assert "Ablation" not in capsys.readouterr().out
     assert main(["summary", str(root), "--at-step", "100"]) == 2  # before any evaluation: one line, no traceback
     assert capsys.readouterr().err == (f"error: --at-step 100 is before the first evaluation of {root / 'td3' / 'seed0'}"

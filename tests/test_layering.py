@@ -71,3 +71,73 @@ def test_no_notebook_reads_private_source():
     for path in (ROOT / "notebooks").glob("*.ipynb"):
         code = "\n".join("\n".join(cell) for cell in code_cells(path.name))
         assert "inspect.getsource" not in code and "training._" not in code, path.name
+
+
+# ---- the run folder has one owner: runs.py ------------------------------------
+RUN_FILE_NAMES = ("config.json", "metadata.json", "checkpoint.pt", "checkpoint.prev.pt", "final.pt", "episodes.csv",
+                  "evaluations.csv")
+RUNS_PRIVATE = {"CONFIG", "METADATA", "EPISODES", "EVALUATIONS", "CHECKPOINT", "PREVIOUS_CHECKPOINT", "FINAL",
+                "RUN_FILES", "EPISODE_COLUMNS", "EVALUATION_COLUMNS", "read_json", "write_json", "read_csv",
+                "write_csv", "append_csv_row"}
+
+
+def run_file_uses(path: Path) -> list[str]:
+    """Where a module names a run file or uses runs.py's file names and raw readers/writers (docstrings aside)."""
+    tree = ast.parse(path.read_text())
+    docstrings = {id(node.body[0].value) for node in ast.walk(tree)
+                  if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                  and node.body and isinstance(node.body[0], ast.Expr)
+                  and isinstance(node.body[0].value, ast.Constant)}
+    runs_aliases = {"runs"}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level and node.module is None:
+            runs_aliases |= {alias.asname or alias.name for alias in node.names if alias.name == "runs"}
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings:
+            found += [f"{path.name}:{node.lineno} '{name}'" for name in RUN_FILE_NAMES if name in node.value]
+        elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                and node.value.id in runs_aliases and node.attr in RUNS_PRIVATE:
+            found.append(f"{path.name}:{node.lineno} runs.{node.attr}")
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[-1] == "runs":
+            found += [f"{path.name}:{node.lineno} import {a.name}" for a in node.names if a.name in RUNS_PRIVATE]
+    return found
+
+
+def test_only_runs_py_names_or_parses_a_run_file():
+    found = [use for path in sorted((ROOT / "hw4lib").glob("*.py")) if path.name != "runs.py"
+             for use in run_file_uses(path)]
+    assert not found, f"{len(found)} places outside runs.py: {found}"
+
+
+def test_the_run_file_check_sees_each_kind_of_use(tmp_path):
+    source = tmp_path / "mod.py"
+    source.write_text('"""Reads metadata.json (a docstring: allowed)."""\nfrom . import runs as r\n'
+                      'from .runs import read_csv\n\ndef f(p):\n    x = p / "final.pt"\n    return r.METADATA, x\n')
+    uses = sorted(u.split(" ", 1)[1] for u in run_file_uses(source))
+    assert uses == ["'final.pt'", "import read_csv", "runs.METADATA"], uses
+
+
+def test_the_per_step_loop_fits_on_one_screen_and_its_state_is_typed():
+    tree = ast.parse((ROOT / "hw4lib" / "training.py").read_text())
+    functions = {n.name: n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    loops = [n for n in ast.walk(functions["_loop"]) if isinstance(n, (ast.While, ast.For))]
+    assert len(loops) == 1, "one loop over env steps"
+    assert loops[0].end_lineno - loops[0].lineno + 1 <= 60, loops[0].end_lineno - loops[0].lineno + 1
+    assert all(arg.annotation is not None for arg in functions["_loop"].args.args)
+    trainer = next(n for n in ast.walk(tree) if isinstance(n, ast.ClassDef) and n.name == "Trainer")
+    fields = [n for n in trainer.body if isinstance(n, ast.AnnAssign)]
+    assert len(fields) >= 10 and not [n for n in trainer.body if isinstance(n, ast.Assign)], "typed fields only"
+    # the steps of Algorithms 1 and 2 are named where the loop takes them
+    calls = {n.func.attr for n in ast.walk(loops[0]) if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)}
+    assert {"act", "store", "update", "evaluate", "end_episode", "checkpoint"} <= calls, calls
+
+
+def test_analysis_computes_and_imports_no_view():
+    imports = imported_modules(ROOT / "hw4lib" / "analysis.py")
+    assert not {m for m in imports if m.split(".")[:2] in (["hw4lib", "tables"], ["hw4lib", "plotting"],
+                                                           ["hw4lib", "rollout"], ["hw4lib", "envs"])}, imports
+    source = (ROOT / "hw4lib" / "analysis.py").read_text()
+    assert "stats.bootstrap(" in source and source.count("stats.bootstrap(") == 1, "one bootstrap entry point"
+    for name in ("TD3", "DDPG", "td3", "ddpg"):  # no algorithm written into the summary
+        assert f'"{name}"' not in source, name

@@ -6,7 +6,6 @@ import csv
 import json
 import dataclasses
 import shutil
-import subprocess
 from pathlib import Path
 
 import matplotlib
@@ -20,6 +19,7 @@ import pytest  # noqa: E402
 from hw4lib import TD3Config, TrainConfig, load_run, train  # noqa: E402
 from hw4lib import analysis, plotting, tables  # noqa: E402
 from hw4lib import runs as run_folders  # noqa: E402
+from tests.helpers import assert_latex_compiles  # noqa: E402
 
 SEEDS = (3, 10)  # "seed10" sorts before "seed3" by name: load_runs must sort by seed
 
@@ -68,9 +68,8 @@ def test_load_runs_sorted_by_seed_and_empty_for_missing_root(run_root, runs, tmp
 
 
 def test_bootstrap_band_contains_mean_and_shrinks_with_more_seeds(runs) -> None:
-    rng = np.random.default_rng(1)
-    two = analysis.evaluation_summary(runs, rng=rng)
-    six = analysis.evaluation_summary(list(runs) * 3, rng=rng)
+    two = analysis.evaluation_summary(runs, seed=1)
+    six = analysis.evaluation_summary(list(runs) * 3, seed=1)
     for summary in (two, six):
         assert np.all(summary["low"] <= summary["mean"]) and np.all(summary["mean"] <= summary["high"])
     np.testing.assert_allclose(two["mean"], six["mean"])
@@ -83,13 +82,13 @@ def test_bootstrap_band_contains_mean_and_shrinks_with_more_seeds(runs) -> None:
     np.testing.assert_allclose(identical["low"], identical["high"])
     np.testing.assert_allclose(identical["mean"], runs[0].evaluations["mean_return"])
 
-    mean, low, high = analysis.bootstrap_band(np.array([[1.0], [2.0], [3.0], [10.0]]), rng=np.random.default_rng(0))
+    mean, low, high = analysis.bootstrap_band(np.array([[1.0], [2.0], [3.0], [10.0]]), seed=0)
     assert low[0] < mean[0] == 4.0 < high[0]
 
 
 def test_evaluation_band_is_drawn_and_a_shorter_run_uses_the_seeds_it_has(runs) -> None:
     ax = plotting.plot_evaluations(runs, label="TD3")
-    summary = analysis.evaluation_summary(runs)  # same default generator: same band
+    summary = analysis.evaluation_summary(runs)  # same default seed: same band
     (mean_line,) = [line for line in ax.lines if line.get_gid() == "evaluation-mean"]
     np.testing.assert_allclose(mean_line.get_xdata(), [100, 200, 300, 400])
     np.testing.assert_allclose(mean_line.get_ydata(), np.mean([r.evaluations["mean_return"] for r in runs], axis=0))
@@ -220,16 +219,7 @@ def test_markdown_and_latex_reprs(runs, tmp_path) -> None:
     hyper_latex = hyper._repr_latex_()
     assert r"\texttt{actor\_lr} & $\lambda$ & 0.001" in hyper_latex and r"$\sigma'$" in hyper_latex
 
-    if shutil.which("xelatex") is None:
-        pytest.skip("xelatex is not installed: the LaTeX was checked as text only")
-    document = "\n".join([r"\documentclass{article}", r"\usepackage{fontspec}", r"\usepackage{adjustbox}",
-                          r"\setmainfont{DejaVu Serif}", r"\setmonofont{DejaVu Sans Mono}", r"\begin{document}",
-                          latex, hyper_latex, r"\end{document}"])
-    (tmp_path / "tables.tex").write_text(document)
-    proc = subprocess.run(["xelatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120)
-    assert proc.returncode == 0, proc.stdout[-2000:]
-    assert "Missing character" not in (tmp_path / "tables.log").read_text()
+    assert_latex_compiles(tmp_path, latex, hyper_latex, monofont="DejaVu Sans Mono")
 
 
 def test_up_to_and_window_mean_cut_the_run_at_a_step(runs) -> None:
@@ -291,7 +281,8 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
     config = json.loads((arm_dir / "seed10" / "config.json").read_text())
     (arm_dir / "seed10" / "config.json").write_text(json.dumps({**config, "train": {**config["train"], "seed": 10}}))
 
-    (ablation,) = analysis.ablations(runs, tmp_path / "ablations")
+    arm_dirs = [tmp_path / "ablations" / "td3-online"]  # as grids.pairings names them
+    (ablation,) = analysis.ablations(runs, arm_dirs)
     assert ablation.name == "td3-online" and ablation.seeds == [3]
     assert ablation.changed == {"behavior_actor": ("target", "online")}
     assert ablation.budget_steps == 200
@@ -299,22 +290,22 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
     reference, arm = ablation.scores()
     expected = np.mean(runs[0].evaluations["mean_return"][runs[0].evaluations["step"] <= 200][-3:])
     assert reference[0] == pytest.approx(expected) and arm[0] == pytest.approx(expected + 10.0)
-    table = ablation.table()
+    table = tables.ablation_table(ablation)
     assert "| seed | reference | behavior_actor=online | arm - reference |" in table
     assert f"| 3 | {reference[0]:.1f} | {arm[0]:.1f} | +10.0 |" in table
     assert f"| mean ± std | {reference[0]:.1f} | {arm[0]:.1f} | +10.0 |" in table  # one seed: no std
     assert "up to step 200, per seed" in table and r"behavior\_actor=online" in table.latex
     assert plotting.plot_ablation(ablation).get_title() == "TD3 ablation td3-online: first 200 steps"
-    assert analysis.ablations(runs, tmp_path / "missing") == []
+    assert analysis.ablations(runs, [tmp_path / "missing"]) == []
 
     # at a chosen step: both sides cut there, and only the seeds of both that have reached it
-    (at_100,) = analysis.ablations(runs, tmp_path / "ablations", at_step=100)
+    (at_100,) = analysis.ablations(runs, arm_dirs, at_step=100)
     assert at_100.budget_steps == 100 and at_100.seeds == [3]
     assert at_100.reference[0].evaluations["step"].max() == at_100.arm[0].evaluations["step"].max() == 100
-    assert analysis.ablations(runs, tmp_path / "ablations", at_step=300) == []  # the arm stopped at 200
+    assert analysis.ablations(runs, arm_dirs, at_step=300) == []  # the arm stopped at 200
     short_reference = [run_folders.up_to(run, 150) for run in runs]
-    assert analysis.ablations(short_reference, tmp_path / "ablations", at_step=200) == []
-    assert analysis.ablations(short_reference, tmp_path / "ablations", at_step=100)[0].seeds == [3]
+    assert analysis.ablations(short_reference, arm_dirs, at_step=200) == []
+    assert analysis.ablations(short_reference, arm_dirs, at_step=100)[0].seeds == [3]
 
 
 def test_evaluation_spread_counts_the_evaluations_of_the_last_steps(runs) -> None:
@@ -322,7 +313,7 @@ def test_evaluation_spread_counts_the_evaluations_of_the_last_steps(runs) -> Non
     a = with_evaluations(runs[0], mean_return=np.array([5.0, 1.0, 2.0, 6.0]))
     b = with_evaluations(runs[1], mean_return=np.array([9.0, 9.0, 9.0, 3.0]))
     assert a.evaluations["step"].tolist() == [100, 200, 300, 400]
-    table = analysis.evaluation_spread([a, b], last_steps=250, threshold=5.0)
+    table = tables.spread_table(analysis.evaluation_spread([a, b], last_steps=250, threshold=5.0), 1, last_steps=250)
     lines = str(table).splitlines()
     assert lines[2] == "| 3 | 150–400 | 3 | 3.0 | 2.6 | 1.0 | 6.0 | 1/3 |"  # std of 1, 2, 6 is sqrt(7)
     assert lines[3] == "| 10 | 150–400 | 3 | 7.0 | 3.5 | 3.0 | 9.0 | 2/3 |"
@@ -348,15 +339,19 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
 
     # runs of another env are not used: the notebook trains instead, and says why (the training is stubbed)
     trained = []
-    monkeypatch.setattr("hw4lib.training.train", lambda agent, cfg, folder, **kw: trained.append((agent, cfg, folder)))
+    def stub(agent, cfg, seeds, root, **kw):
+        trained.append((agent, cfg, seeds, root))
+        return [root / f"seed{s}" for s in seeds]
+
+    monkeypatch.setattr("hw4lib.sweep.train_seeds", stub)
     monkeypatch.setattr("hw4lib.runs.load_run", lambda folder: next(r for r in found.runs))
     notebook.load_or_train("td3", "Hopper-v5")
     out = capsys.readouterr().out
     assert "are of Pendulum-v1, not Hopper-v5" in out and "Training 20,000 steps per seed" in out
-    ((agent, cfg, folder),) = trained
-    assert agent == TD3Config() and (cfg.env_id, cfg.total_steps, cfg.seed, cfg.eval_every) == ("Hopper-v5", 20_000, 0,
-                                                                                                  5000)
-    assert folder.parts[-3:] == ("notebook-runs", "td3", "seed0")
+    ((agent, cfg, seeds, root),) = trained
+    assert agent == found.runs[0].agent_config  # the reported runs' config, whatever the library's default
+    assert (cfg.env_id, cfg.total_steps, cfg.eval_every, seeds) == ("Hopper-v5", 20_000, 5000, [0])
+    assert root.parts[-2:] == ("notebook-runs", "td3")
 
 
 def test_shown_path_is_relative_to_the_checkout_inside_it_and_unchanged_outside(tmp_path) -> None:

@@ -2,7 +2,6 @@
 foreign and malicious checkpoints are refused clearly; a torn CSV row is never read; numerical faults
 stop training."""
 
-import csv
 import json
 import math
 import os
@@ -18,6 +17,7 @@ import torch
 
 from hw4lib import DDPGConfig, TrainConfig, load_agent, resume, train
 from hw4lib.runs import RunFolderError, load_checkpoint
+from tests.helpers import assert_same_run, deterministic_rows, stop_group
 
 DRIVER = Path(__file__).with_name("kill_driver.py")
 
@@ -25,19 +25,6 @@ DRIVER = Path(__file__).with_name("kill_driver.py")
 def drive(run_dir, mode, *kill, env=None):
     return subprocess.run([sys.executable, str(DRIVER), str(run_dir), mode, *map(str, kill)],
                           capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
-
-
-def deterministic_rows(path):
-    with open(path, newline="") as f:
-        return [{k: v for k, v in r.items() if k != "wall_time"} for r in csv.DictReader(f)]
-
-
-def assert_same_run(a, b):
-    for name in ("episodes.csv", "evaluations.csv"):
-        assert deterministic_rows(a / name) == deterministic_rows(b / name), name
-    wa, wb = (torch.load(d / "final.pt", weights_only=True) for d in (a, b))
-    for part in ("actor", "critic"):
-        assert all(torch.equal(wa[part][k], wb[part][k]) for k in wa[part]), part
 
 
 @pytest.fixture(scope="module")
@@ -318,11 +305,7 @@ def test_killing_a_sweep_stops_its_workers(tmp_path, sig):
         if sig == signal.SIGTERM:
             assert proc.returncode == 130
     finally:  # whatever happened, nothing of the sweep outlives the test
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        proc.wait()
+        stop_group(proc)
 
 
 def test_guard_tells_huge_finite_weights_from_non_finite_ones(tiny_td3):

@@ -20,6 +20,7 @@ import pytest
 
 from hw4lib import runs, sweep
 from hw4lib.cli import main
+from tests.helpers import dask_scheduler_command, dask_worker_command, stop_group
 
 ROOT = Path(__file__).resolve().parents[1]
 DASK = Path(sys.executable).parent / "dask"
@@ -74,14 +75,6 @@ def metadata(run_dir: Path) -> dict:
     return json.loads((run_dir / runs.METADATA).read_text())
 
 
-def stop_group(proc: subprocess.Popen) -> None:
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    proc.wait(timeout=30)
-
-
 def wait_for(condition, timeout: float, what: str, poll: float = 0.05):
     deadline = time.monotonic() + timeout
     while True:
@@ -94,6 +87,21 @@ def wait_for(condition, timeout: float, what: str, poll: float = 0.05):
 
 def free(folder: Path) -> bool:
     return not runs.is_locked(folder)
+
+
+def listening(pid: int) -> list[tuple[int, str, int]]:
+    """(pid, host, port) of every TCP socket, IPv4 or IPv6, listening in process ``pid`` or its descendants."""
+    import psutil
+
+    root = psutil.Process(pid)
+    found = []
+    for proc in (root, *root.children(recursive=True)):
+        try:
+            found += [(proc.pid, c.laddr.ip, c.laddr.port) for c in proc.net_connections(kind="tcp")
+                      if c.status == psutil.CONN_LISTEN]
+        except psutil.NoSuchProcess:  # a child that has just exited listens nowhere
+            pass
+    return found
 
 
 @pytest.fixture(scope="module")
@@ -166,6 +174,7 @@ def test_local_sweep_trains_the_grid_keeps_it_and_reports_status(local_sweep, ca
     assert main(["sweep", str(local_sweep.parent / "grid.toml"), "--status"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == 5 and all(" complete " in line and "1,600" in line for line in lines[1:])
+    assert [line.split()[:2] for line in lines[1:3]] == [["td3", "-"], ["td3-online", "td3"]]  # the one pairing
     assert {p: p.stat().st_mtime_ns for p in local_sweep.rglob("*")} == before
 
 
@@ -239,23 +248,20 @@ def test_driver_killed_then_the_same_command_finishes_untouched_and_identical(lo
 # ---- a real cluster: `dask scheduler` and two `dask worker` processes on 127.0.0.1 -------------------------
 @pytest.fixture
 def cluster(tmp_path):
-    """A scheduler and workers w0, w1, each its own process group on loopback; all of them killed at the end."""
+    """A scheduler and workers w0, w1, each its own process group, every listener on loopback; all of them
+    killed at the end."""
     address_file = tmp_path / "scheduler.json"
     procs = {}
     logs = open(tmp_path / "cluster.log", "w")
     try:
-        procs["scheduler"] = subprocess.Popen(
-            [str(DASK), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--dashboard-address",
-             "127.0.0.1:0", "--scheduler-file", str(address_file)],
-            stdout=logs, stderr=subprocess.STDOUT, start_new_session=True, env=NO_PROFILER)
+        procs["scheduler"] = subprocess.Popen(dask_scheduler_command(DASK, address_file), stdout=logs,
+                                              stderr=subprocess.STDOUT, start_new_session=True, env=NO_PROFILER)
         wait_for(lambda: address_file.exists() and address_file.read_text().strip(), 60, "the scheduler", 0.2)
         address = json.loads(address_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         for name in ("w0", "w1"):
-            procs[name] = subprocess.Popen(
-                [str(DASK), "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-dashboard",
-                 "--name", name], cwd=ROOT, stdout=logs, stderr=subprocess.STDOUT, start_new_session=True,
-                env=NO_PROFILER)
+            procs[name] = subprocess.Popen(dask_worker_command(DASK, address, name), cwd=ROOT, stdout=logs,
+                                           stderr=subprocess.STDOUT, start_new_session=True, env=NO_PROFILER)
         from distributed import Client
 
         with Client(address, timeout=30) as client:
@@ -265,6 +271,28 @@ def cluster(tmp_path):
         for proc in procs.values():
             stop_group(proc)
         logs.close()
+
+
+def test_every_listener_of_the_cluster_is_on_loopback(cluster):
+    address, procs = cluster
+    sockets = {name: listening(proc.pid) for name, proc in procs.items()}
+    # the scheduler: its comm and its HTTP server; a worker: its nanny, the worker and the worker's HTTP server
+    assert {name: len(found) for name, found in sockets.items()} == {"scheduler": 2, "w0": 3, "w1": 3}, sockets
+    assert ("127.0.0.1", int(address.rsplit(":", 1)[1])) in [(host, port) for _, host, port in sockets["scheduler"]]
+    elsewhere = {name: [f"{host}:{port} (pid {pid})" for pid, host, port in found if host != "127.0.0.1"]
+                 for name, found in sockets.items()}
+    assert not any(elsewhere.values()), f"listening beyond 127.0.0.1: {elsewhere}"
+
+
+def test_the_local_backend_listens_on_loopback_only():
+    import psutil
+
+    with sweep.connect("local", None, 2) as client:
+        client.wait_for_workers(2, timeout=60)
+        found = listening(psutil.Process().pid)  # this process holds the scheduler and the nannies
+    # the scheduler's comm and HTTP server and two nannies here, two workers and their HTTP servers in children
+    assert len(found) >= 8, found
+    assert [f"{host}:{port} (pid {pid})" for pid, host, port in found if host != "127.0.0.1"] == []
 
 
 def test_real_cluster_finishes_the_sweep_after_a_worker_is_killed(cluster, local_sweep, tmp_path):
@@ -337,7 +365,7 @@ def test_cuda_run_trains_records_its_card_and_refuses_to_resume_on_cpu(tmp_path)
 
 
 def test_summary_of_a_sweep_folder_pairs_its_arms_by_the_grid_kept_in_them(local_sweep, tmp_path, capsys):
-    from hw4lib import analysis
+    from hw4lib import analysis, tables
 
     grid = (GRID.replace("[arms.td3]", "[arms.reference]").replace("[arms.td3-online]", "[arms.online]")
             .replace('folder = "ablations/td3-online"\n', "").replace('paired_with = "td3"', 'paired_with = "reference"'))
@@ -347,13 +375,14 @@ def test_summary_of_a_sweep_folder_pairs_its_arms_by_the_grid_kept_in_them(local
         (moved / arm / "sweep-grid.toml").write_text(grid)
     assert main(["summary", str(moved), "--figure", str(tmp_path / "f.png")]) == 0
     out = capsys.readouterr().out
-    expected = analysis.ablations(runs.load_runs(local_sweep / "td3"), local_sweep / "ablations")[0]
+    expected = analysis.ablations(runs.load_runs(local_sweep / "td3"), [local_sweep / "ablations" / "td3-online"])[0]
     assert expected.name == "td3-online"
-    rows = [line for line in str(expected.table()).splitlines() if line.startswith(("| 0 |", "| 1 |", "| mean"))]
+    rows = [line for line in str(tables.ablation_table(expected)).splitlines()
+            if line.startswith(("| 0 |", "| 1 |", "| mean"))]
     assert len(rows) == 3 and all(row in out for row in rows)  # the same pairs, found through the kept grid
     assert "### reference (2 seeds)" in out and "Ablation online" in out and "| online over reference |" in out
     assert main(["summary", str(tmp_path / "elsewhere" / "nothing")]) == 2
-    assert "no sweep grid (sweep-*.toml) kept under" in capsys.readouterr().err
+    assert "no run folders under" in capsys.readouterr().err
 
 
 def test_a_run_killed_while_starting_is_started_again_but_a_foreign_folder_is_refused(tmp_path):

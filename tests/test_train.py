@@ -11,19 +11,9 @@ import torch
 from hw4lib import DDPGConfig, TD3Config, TrainConfig, load_agent, load_run, resume, train
 import hw4lib.training as train_module
 from hw4lib.runs import EPISODE_COLUMNS, EVALUATION_COLUMNS
+from tests.helpers import assert_same_run, deterministic_rows, final_weights
 
 TINY = dict(hidden_sizes=(32, 32), batch_size=32)
-
-
-def deterministic_rows(path):
-    """A run CSV without its wall-clock column."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
-
-
-def final_weights(run_dir):
-    return torch.load(run_dir / "final.pt", weights_only=True)
 
 
 def test_truncation_bootstraps_to_infinite_horizon_value(tmp_path):
@@ -98,11 +88,7 @@ def test_resume_after_stop_equals_straight_run(tmp_path, monkeypatch, algo):
     assert json.loads((tmp_path / "stopped" / "metadata.json").read_text())["status"] == "running"
     resume(tmp_path / "stopped", progress=False)
 
-    for name in ("episodes.csv", "evaluations.csv"):
-        assert deterministic_rows(tmp_path / "straight" / name) == deterministic_rows(tmp_path / "stopped" / name)
-    wa, wb = final_weights(tmp_path / "straight"), final_weights(tmp_path / "stopped")
-    for part in ("actor", "critic"):
-        assert all(torch.equal(wa[part][k], wb[part][k]) for k in wa[part])
+    assert_same_run(tmp_path / "straight", tmp_path / "stopped")
 
 
 def test_existing_run_is_not_overwritten_without_permission(tmp_path):
@@ -141,11 +127,7 @@ def test_extending_a_finished_run_equals_a_longer_run(tmp_path, monkeypatch, kil
     else:
         resume(tmp_path / "short", total_steps=1500, progress=False)
 
-    for name in ("episodes.csv", "evaluations.csv"):
-        assert deterministic_rows(tmp_path / "long" / name) == deterministic_rows(tmp_path / "short" / name)
-    wa, wb = final_weights(tmp_path / "long"), final_weights(tmp_path / "short")
-    for part in ("actor", "critic"):
-        assert all(torch.equal(wa[part][k], wb[part][k]) for k in wa[part])
+    assert_same_run(tmp_path / "long", tmp_path / "short")
     assert json.loads((tmp_path / "short" / "config.json").read_text())["train"]["total_steps"] == 1500
     with pytest.raises(ValueError, match="extended, not shortened"):
         resume(tmp_path / "short", total_steps=900, progress=False)
@@ -179,7 +161,7 @@ def test_runs_from_before_flushing_read_as_unflushed_and_can_switch_it_on(tmp_pa
 def test_value_estimates_pair_each_state_with_its_discounted_return():
     from hw4lib.agents import make_agent
     from hw4lib.envs import env_spec, make_env
-    from hw4lib.analysis import value_estimates
+    from hw4lib.rollout import value_estimates
 
     env = make_env("tests.fake_envs:Hw4Constant-v0")  # reward 1 per step, truncated after 5 steps
     agent = make_agent(env_spec(env, "tests.fake_envs:Hw4Constant-v0"), DDPGConfig(**TINY), seed=0)
@@ -189,3 +171,5 @@ def test_value_estimates_pair_each_state_with_its_discounted_return():
     obs = np.array([[0.5, -0.5]] * 3, dtype=np.float32)
     np.testing.assert_allclose(q, agent.q_values(obs, agent.act(obs[0], explore=False)[None].repeat(3, 0)), rtol=1e-6)
     assert q.shape == (1, 3)
+    q, returns = value_estimates(agent, env, seed=0, gamma=gamma, margin=5)  # every state within the margin
+    assert q.shape == (1, 0) and returns.shape == (0,)

@@ -1,0 +1,109 @@
+"""What several test files (and benchmarks/bench_sweep.py) share, written once: the environment patched
+for a block, a process group ended by its PID, the command lines of a loopback Dask cluster, two runs
+checked to be the same run, and a LaTeX document compiled with xelatex."""
+
+from __future__ import annotations
+
+import csv
+import os
+import shutil
+import signal
+import subprocess
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+
+
+# ---- the environment ---------------------------------------------------------------
+def _set_environ(values: Mapping[str, str | None]) -> None:
+    for key, value in values.items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+@contextmanager
+def environment(values: Mapping[str, str | None]) -> Iterator[None]:
+    """``os.environ`` with ``values`` set (None: unset) inside the block, as it was again after it."""
+    saved = {key: os.environ.get(key) for key in values}
+    _set_environ(values)
+    try:
+        yield
+    finally:
+        _set_environ(saved)
+
+
+# ---- processes ---------------------------------------------------------------------
+def stop_group(proc: subprocess.Popen, timeout: float = 30) -> None:
+    """SIGKILL the process group ``proc`` leads (started with ``start_new_session=True``), then reap ``proc``."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=timeout)
+
+
+def dask_scheduler_command(dask: Path, scheduler_file: Path, host: str = "127.0.0.1") -> list[str]:
+    """``dask scheduler`` on a free port of ``host``, its address written to ``scheduler_file``.
+
+    ``--host`` binds the scheduler alone: its HTTP server (health checks; it starts even with
+    ``--no-dashboard``) listens on ``--dashboard-address``, by default ``:8787``, every interface."""
+    return [str(dask), "scheduler", "--host", host, "--port", "0", "--no-dashboard", "--dashboard-address",
+            f"{host}:0", "--scheduler-file", str(scheduler_file)]
+
+
+def dask_worker_command(dask: Path, address: str, name: str, host: str = "127.0.0.1") -> list[str]:
+    """A single-threaded ``dask worker`` (and its nanny) named ``name``, every listener on ``host``.
+
+    ``--host`` binds the nanny and the worker; the worker's HTTP server listens on
+    ``--dashboard-address``, by default ``:0``, every interface, ``--no-dashboard`` or not."""
+    return [str(dask), "worker", address, "--host", host, "--nthreads", "1", "--no-dashboard",
+            "--dashboard-address", f"{host}:0", "--name", name]
+
+
+# ---- runs ----------------------------------------------------------------------------
+def deterministic_rows(path: Path) -> list[dict[str, str]]:
+    """A run CSV without its wall-clock column."""
+    with open(path, newline="") as f:
+        return [{k: v for k, v in r.items() if k != "wall_time"} for r in csv.DictReader(f)]
+
+
+def final_weights(run_dir: Path) -> dict:
+    import torch
+
+    return torch.load(run_dir / "final.pt", weights_only=True)
+
+
+def assert_same_run(a: Path, b: Path) -> None:
+    """The two run folders hold the same run: the same CSVs (but wall time) and the same final weights."""
+    import torch
+
+    for name in ("episodes.csv", "evaluations.csv"):
+        assert deterministic_rows(a / name) == deterministic_rows(b / name), name
+    wa, wb = final_weights(a), final_weights(b)
+    for part in ("actor", "critic"):
+        assert all(torch.equal(wa[part][k], wb[part][k]) for k in wa[part]), part
+
+
+# ---- LaTeX ---------------------------------------------------------------------------
+def skip_without_xelatex() -> None:
+    """Skips the test where xelatex is not installed."""
+    import pytest
+
+    if shutil.which("xelatex") is None:
+        pytest.skip("xelatex is not installed: the LaTeX was not compiled")
+
+
+def assert_latex_compiles(folder: Path, *bodies: str, monofont: str | None = None) -> None:
+    """``bodies`` in one article (fontspec, adjustbox, DejaVu Serif) compile with xelatex in ``folder``,
+    every character found in the fonts; skips the test where xelatex is not installed."""
+    skip_without_xelatex()
+    fonts = [r"\setmainfont{DejaVu Serif}"] + ([rf"\setmonofont{{{monofont}}}"] if monofont else [])
+    document = "\n".join([r"\documentclass{article}", r"\usepackage{fontspec}", r"\usepackage{adjustbox}", *fonts,
+                          r"\begin{document}", *bodies, r"\end{document}"])
+    (folder / "tables.tex").write_text(document)
+    proc = subprocess.run(["xelatex", "-interaction=nonstopmode", "-halt-on-error", "tables.tex"], cwd=folder,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout[-2000:]
+    assert "Missing character" not in (folder / "tables.log").read_text()
