@@ -23,11 +23,7 @@ is moved away, so a restarted seed is always one stretch from step 0.
 from __future__ import annotations
 
 import argparse
-import io
 import multiprocessing
-import os
-import platform
-import socket
 import sys
 import time
 from pathlib import Path
@@ -68,32 +64,14 @@ DIFFERENCES = [
 ]
 
 
-def _cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
-def _git_commit() -> str:
-    import subprocess
-    out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-    return out.stdout.strip() or "unknown"
-
-
-def _our_weights(model) -> bytes:
+def _our_weights(model) -> dict:
     """SB3's actor and twin critics as our ``final.pt``: Actor.net.{0,2,4} and Critic's stacked (K, in, out)."""
     actor = {f"net.{i}.{p}": model.actor.mu[i].state_dict()[p].clone() for i in (0, 2, 4) for p in ("weight", "bias")}
     critic = {}
     for layer, i in enumerate((0, 2, 4)):
         critic[f"weights.{layer}"] = torch.stack([q[i].weight.detach().T for q in model.critic.q_networks]).contiguous()
         critic[f"biases.{layer}"] = torch.stack([q[i].bias.detach()[None] for q in model.critic.q_networks])
-    buffer = io.BytesIO()
-    torch.save({"actor": actor, "critic": critic}, buffer)
-    return buffer.getvalue()
+    return {"actor": actor, "critic": critic}
 
 
 def train_seed(seed: int, total_steps: int, out: Path, eval_every: int, eval_episodes: int) -> Path:
@@ -102,39 +80,26 @@ def train_seed(seed: int, total_steps: int, out: Path, eval_every: int, eval_epi
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
 
-    run_dir = out / f"seed{seed}"
+    folder = runs.RunFolder(out / f"seed{seed}")
     train_cfg = TrainConfig(env_id=ENV_ID, total_steps=total_steps, seed=seed, eval_every=eval_every,
                             eval_episodes=eval_episodes, torch_threads=1, flush_denormals=True)
     torch.set_num_threads(train_cfg.torch_threads)
     torch.set_flush_denormal(train_cfg.flush_denormals)
     env, eval_env = make_env(ENV_ID), make_env(ENV_ID)
     spec = env_spec(env, ENV_ID)
-    with runs.one_trainer(run_dir):
-        runs.write_config(run_dir, OURS, train_cfg, spec)
-        config = runs.read_json(run_dir / runs.CONFIG)
+    with folder.lock():
         settings = {k: v for k, v in SETTINGS.items() if k not in ("exploration_noise", "net_arch")}
-        config["peer"] = {"library": "stable-baselines3", "version": stable_baselines3.__version__,
-                          "class": "stable_baselines3.TD3", "policy": "MlpPolicy",
-                          "arguments": {**settings, "seed": seed, "action_noise":
-                                        f"NormalActionNoise(mean=0, sigma={SETTINGS['exploration_noise']})",
-                                        "policy_kwargs": {"net_arch": SETTINGS["net_arch"]}},
-                          "differences": DIFFERENCES}
-        runs.write_json(run_dir / runs.CONFIG, config)
-        started_at = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-        metadata = {"seed": seed, "git_commit": _git_commit(),
-                    "versions": {"python": platform.python_version(), "torch": torch.__version__,
-                                 "stable_baselines3": stable_baselines3.__version__,
-                                 "gymnasium": __import__("gymnasium").__version__,
-                                 "mujoco": __import__("mujoco").__version__, "numpy": np.__version__},
-                    "machine": {"platform": platform.platform(), "processor": platform.machine(),
-                                "cpu": _cpu_model(), "cpus": os.cpu_count(), "torch_threads": 1,
-                                "host": socket.gethostname()},
-                    "started": started_at, "status": "running", "step": 0, "wall_time": 0.0,
-                    "ran_on": [{"host": socket.gethostname(), "worker": None, "pid": os.getpid(), "device": "cpu",
-                                "from_step": 0, "at": started_at}]}
-        runs.write_json(run_dir / runs.METADATA, metadata)
-        runs.write_csv(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS, [])
-        runs.write_csv(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS, [])
+        peer = {"library": "stable-baselines3", "version": stable_baselines3.__version__,
+                "class": "stable_baselines3.TD3", "policy": "MlpPolicy",
+                "arguments": {**settings, "seed": seed,
+                              "action_noise": f"NormalActionNoise(mean=0, sigma={SETTINGS['exploration_noise']})",
+                              "policy_kwargs": {"net_arch": SETTINGS["net_arch"]}},
+                "differences": DIFFERENCES}
+        folder.write_config(OURS, train_cfg, spec, peer=peer)
+        folder.begin(train_cfg, stable_baselines3=stable_baselines3.__version__)
+        folder.record_stretch("cpu", 0)
+        metadata = folder.metadata()
+        folder.write_records([], [])
         seeds = evaluation_seeds(seed, eval_episodes)
         t0 = time.perf_counter()
         wall = lambda: round(time.perf_counter() - t0, 3)  # noqa: E731
@@ -143,11 +108,9 @@ def train_seed(seed: int, total_steps: int, out: Path, eval_every: int, eval_epi
             policy = lambda obs: model.predict(obs, deterministic=True)[0]  # noqa: E731
             returns = np.array([run_episode(eval_env, policy, s).episode_return for s in seeds])
             step = model.num_timesteps
-            runs.append_csv_row(run_dir / runs.EVALUATIONS, runs.EVALUATION_COLUMNS,
-                                (step, float(returns.mean()), float(returns.std()),
-                                 ";".join(f"{r:.3f}" for r in returns), wall()))
-            metadata.update(step=step, wall_time=wall(), steps_per_second=round(step / max(wall(), 1e-9), 1))
-            runs.write_json(run_dir / runs.METADATA, metadata)
+            folder.append_evaluation((step, float(returns.mean()), float(returns.std()),
+                                      ";".join(f"{r:.3f}" for r in returns), wall()))
+            folder.record_progress(metadata, "running", step, wall())
             print(f"sb3-td3 seed {seed} step {step} eval {returns.mean():.1f} ({wall():.0f} s)", flush=True)
 
         class Protocol(BaseCallback):
@@ -162,8 +125,7 @@ def train_seed(seed: int, total_steps: int, out: Path, eval_every: int, eval_epi
                 self.length += 1
                 if self.locals["dones"][0]:
                     self.episode += 1
-                    runs.append_csv_row(run_dir / runs.EPISODES, runs.EPISODE_COLUMNS,
-                                        (self.episode, self.num_timesteps, round(self.ret, 6), self.length, wall()))
+                    folder.append_episode((self.episode, self.num_timesteps, round(self.ret, 6), self.length, wall()))
                     self.ret, self.length = 0.0, 0
                 return True
 
@@ -180,12 +142,11 @@ def train_seed(seed: int, total_steps: int, out: Path, eval_every: int, eval_epi
         model.learn(total_timesteps=total_steps, callback=callback, progress_bar=False)
         if callback.evaluated < total_steps:  # the last step's update has no rollout after it
             evaluate(model)
-        runs.atomic_write_bytes(run_dir / runs.FINAL, _our_weights(model))
-        metadata.update(status="complete")
-        runs.write_json(run_dir / runs.METADATA, metadata)
+        folder.write_final(_our_weights(model))
+        folder.record_progress(metadata, "complete", model.num_timesteps, wall())
     env.close()
     eval_env.close()
-    return run_dir
+    return folder.path
 
 
 def main(argv: list[str] | None = None) -> None:
