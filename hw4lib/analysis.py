@@ -386,8 +386,9 @@ def improvements(comparisons: Sequence[tuple[str, Sequence[Run], Sequence[Run], 
     for label, x_runs, y_runs, paired in comparisons:
         x_runs, y_runs = runs_at(x_runs, step), runs_at(y_runs, step)
         x, y = run_scores(x_runs), run_scores(y_runs)
-        probability = {score: Estimate(*probability_of_improvement(a, b)) if len(a) and len(b)
-                       else Estimate(float("nan"), float("nan"), float("nan")) for score, a, b in zip(SCORE_NAMES, x, y)}
+        nothing = Estimate(float("nan"), float("nan"), float("nan"))
+        probability = {score: Estimate(*probability_of_improvement(a, b)) if len(a) and len(b) else nothing
+                       for score, a, b in zip(SCORE_NAMES, x, y)}
         t = None
         if paired:
             if [r.train_config.seed for r in x_runs] != [r.train_config.seed for r in y_runs]:

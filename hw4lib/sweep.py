@@ -45,8 +45,8 @@ from typing import Any
 from . import runs
 from .config import DDPGConfig, TrainConfig
 from .errors import UserFacingError
-from .grids import (GRID_PREFIX, Arm, Job, Pairing, Sweep, SweepFileError, kept_grids, load_sweep, one_arm,  # noqa: F401
-                    pairings, reference_arm, seed_dir)
+from .grids import (GRID_PREFIX, Arm, Job, Pairing, Sweep, SweepFileError, kept_grids,  # noqa: F401
+                    load_sweep, one_arm, pairings, reference_arm, seed_dir)
 
 SWEEP_BACKENDS = ("local", "dask")
 CONNECT_TIMEOUT_S = 10           # an address where no scheduler answers is reported after this long
