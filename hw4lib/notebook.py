@@ -9,7 +9,9 @@ of loading; runs go to ``build/notebook-runs``).
 
 from __future__ import annotations
 
+import contextlib
 import inspect
+import io
 import os
 import textwrap
 import time
@@ -118,7 +120,7 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     ``HW4_TRAIN_STEPS`` (default 20,000) steps. Shows which runs it found in a table."""
     from IPython.display import display
 
-    from . import sweep
+    from . import sweep, training
     from .config import TrainConfig
     from .runs import load_run, load_runs, trained_so_far
     from .tables import make_table
@@ -145,8 +147,14 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
         agent_config = reported_config(algo, results)
         print(f"training {algo.upper()}: {n_seeds} seed(s) x {steps:,} steps of {env_id}, "
               f"evaluation every {every:,} steps, into {shown_path(here / algo)}")
-        folders = sweep.train_seeds(agent_config, train_config, list(range(n_seeds)), here / algo,
-                                    workers=min(n_seeds, os.cpu_count() or 1), overwrite=True, progress=False)
+        if n_seeds == 1:  # in this process: no cluster to start for one run
+            folders = [sweep.seed_dir(here / algo, 0)]
+            training.train(agent_config, replace(train_config, seed=0), folders[0], overwrite=True, progress=False)
+        else:  # the sweep's line per finished run names the checkout's absolute path: the table below says it
+            with contextlib.redirect_stderr(io.StringIO()):
+                folders = sweep.train_seeds(agent_config, train_config, list(range(n_seeds)), here / algo,
+                                            workers=min(n_seeds, os.cpu_count() or 1), overwrite=True,
+                                            progress=False)
         runs = [load_run(folder) for folder in folders]  # the wall times are in their metadata.json
     listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.metadata.get("status", "?"),
                 f"{trained_so_far(run)[0]:,}/{run.train_config.total_steps:,}", f"{len(run.episodes['episode'])}",

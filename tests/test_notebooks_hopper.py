@@ -120,6 +120,10 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
         config = json.loads((folder / "seed0" / "config.json").read_text())
         config["agent"]["behavior_actor"] = actor
         (folder / "seed0" / "config.json").write_text(json.dumps(config))
+    (arm / "sweep-smoke.toml").write_text(  # the pairing, said as a sweep says it (grids.pairings)
+        'env = "Hopper-v5"\ntotal_steps = 600\nseeds = [0]\nroot = "../.."\n[arms.td3]\nalgo = "td3"\n'
+        'overrides = { behavior_actor = "target" }\n[arms.td3-online]\nalgo = "td3"\n'
+        'folder = "ablations/td3-online"\noverrides = { behavior_actor = "online" }\npaired_with = "td3"\n')
 
     nb, _ = execute(NAMES["td3"], {"HW4_TRAIN_STEPS": None, "HW4_RESULTS": str(results)})
     check_executed(nb, "td3", ablations=1)
@@ -128,6 +132,6 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
         "text/plain", "")]
     assert f"loaded 1 run(s) from {results / 'td3'}" in out
     assert "training TD3" not in out
-    assert "| seed | reference | behavior_actor=online | arm - reference |" in table
+    assert "| seed | td3 | behavior_actor=online | arm - reference |" in table
     assert table.count("| +0.0 |") == 2  # the same files in both arms: paired to zero (seed 0 and the mean)
     assert "ablations without runs here: learning_starts" in out and "hidden_sizes" in out

@@ -339,19 +339,15 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
 
     # runs of another env are not used: the notebook trains instead, and says why (the training is stubbed)
     trained = []
-    def stub(agent, cfg, seeds, root, **kw):
-        trained.append((agent, cfg, seeds, root))
-        return [root / f"seed{s}" for s in seeds]
-
-    monkeypatch.setattr("hw4lib.sweep.train_seeds", stub)
+    monkeypatch.setattr("hw4lib.training.train", lambda agent, cfg, folder, **kw: trained.append((agent, cfg, folder)))
     monkeypatch.setattr("hw4lib.runs.load_run", lambda folder: next(r for r in found.runs))
     notebook.load_or_train("td3", "Hopper-v5")
     out = capsys.readouterr().out
     assert "are of Pendulum-v1, not Hopper-v5" in out and "Training 20,000 steps per seed" in out
-    ((agent, cfg, seeds, root),) = trained
+    ((agent, cfg, folder),) = trained
     assert agent == found.runs[0].agent_config  # the reported runs' config, whatever the library's default
-    assert (cfg.env_id, cfg.total_steps, cfg.eval_every, seeds) == ("Hopper-v5", 20_000, 5000, [0])
-    assert root.parts[-2:] == ("notebook-runs", "td3")
+    assert (cfg.env_id, cfg.total_steps, cfg.seed, cfg.eval_every) == ("Hopper-v5", 20_000, 0, 5000)
+    assert folder.parts[-3:] == ("notebook-runs", "td3", "seed0")
 
 
 def test_shown_path_is_relative_to_the_checkout_inside_it_and_unchanged_outside(tmp_path) -> None:

@@ -5,6 +5,7 @@ Each test here failed on the code before the change it guards (the closing notes
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import replace
 
 import pytest
@@ -129,11 +130,14 @@ def test_summary_writes_nothing_into_the_results_it_reads(tmp_path):
 def test_the_notebooks_train_several_seeds_when_asked():
     from tests.test_notebooks_hopper import ROOT, execute, text
 
-    nb, _ = execute("02_ddpg_hopper.ipynb", {"HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": "2", "HW4_RESULTS": None,
-                                            "HW4_ENV": None})
-    assert "training DDPG: 2 seed(s) x 600 steps" in text(nb)
     folders = [RunFolder(ROOT / "build" / "notebook-runs" / "ddpg" / f"seed{s}") for s in (0, 1)]
-    assert all(f.is_complete(600) for f in folders)
+    try:
+        nb, _ = execute("02_ddpg_hopper.ipynb", {"HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": "2",
+                                                "HW4_RESULTS": None, "HW4_ENV": None})
+        assert "training DDPG: 2 seed(s) x 600 steps" in text(nb)
+        assert all(f.is_complete(600) for f in folders)
+    finally:  # the other notebooks' comparisons read every seed there: leave the one-seed smoke layout
+        shutil.rmtree(folders[1].path, ignore_errors=True)
 
 
 @pytest.mark.parametrize("name", ["02_ddpg_hopper.ipynb", "03_td3_hopper.ipynb"])
