@@ -101,10 +101,11 @@ def is_complete(run_dir: Path, total_steps: int) -> bool:
     """Trained to ``total_steps`` and closed: its final weights and its last checkpoint both written
     (a kill between the two leaves ``final.pt`` beside an older checkpoint, and the run unfinished)."""
     run_dir = Path(run_dir)
-    if not (run_dir / FINAL).exists() or not (run_dir / METADATA).exists():
-        return False
-    metadata = read_json(run_dir / METADATA)
-    return metadata.get("status") == "complete" and metadata.get("step", 0) >= total_steps
+    return _closed(RunFolder(run_dir).metadata(), (run_dir / FINAL).exists(), total_steps)
+
+
+def _closed(metadata: dict[str, Any], has_final: bool, total_steps: int) -> bool:
+    return has_final and metadata.get("status") == "complete" and metadata.get("step", 0) >= total_steps
 
 
 # ---- atomic writes ------------------------------------------------------
@@ -218,12 +219,6 @@ def load_checkpoint(run_dir: Path) -> dict[str, Any]:
 
 
 # ---- configs and agents -------------------------------------------------
-def write_config(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig, spec: EnvSpec) -> None:
-    write_json(Path(run_dir) / CONFIG, {"format": FORMAT_VERSION, "algo": agent_config.algo,
-                                        "agent": to_dict(agent_config), "train": to_dict(train_config),
-                                        "env": asdict(spec)})
-
-
 def _config_json(run_dir: Path) -> dict[str, Any]:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -303,7 +298,7 @@ def load_run(run_dir: Path) -> Run:
     empty_ep = {c: np.array([]) for c in EPISODE_COLUMNS}
     empty_ev = {c: np.array([]) for c in EVALUATION_COLUMNS}
     return Run(run_dir=run_dir, algo=data["algo"], agent_config=_agent_config(data), train_config=_train_config(data),
-               metadata=read_json(run_dir / METADATA) if (run_dir / METADATA).exists() else {},
+               metadata=RunFolder(run_dir).metadata(),
                episodes=read_csv(run_dir / EPISODES) if (run_dir / EPISODES).exists() else empty_ep,
                evaluations=read_csv(run_dir / EVALUATIONS) if (run_dir / EVALUATIONS).exists() else empty_ev)
 
@@ -532,7 +527,8 @@ class RunFolder:
             if walls[-1] > walls[k]:
                 rate = float((steps[-1] - steps[k]) / (walls[-1] - walls[k]))
         means = run.evaluations["mean_return"]
-        if self.is_complete(total_steps):
+        total = run.train_config.total_steps if total_steps is None else total_steps
+        if _closed(run.metadata, self.has_final(), total):  # the loaded metadata: not read again
             status = "complete"
         else:
             status = "running" if probe_lock and self.is_locked() else "stopped"
