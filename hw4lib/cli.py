@@ -184,7 +184,7 @@ def _summary(args: argparse.Namespace) -> None:
 
     matplotlib.use("Agg")  # a script, not a notebook: no display needed
     from . import analysis, plotting, tables
-    from .runs import up_to
+    from .runs import trained_so_far, up_to
 
     if args.at_step is not None and args.at_step <= 0:
         raise UsageError(f"--at-step must be a positive number of env steps, got {args.at_step}")
@@ -221,14 +221,17 @@ def _summary(args: argparse.Namespace) -> None:
     plotting.compare_algorithms({n: r for n, r in groups.items() if n not in arms}).savefig(figure, dpi=110)
     print(f"figure: {figure}")
     profile = figure.with_name(f"{figure.stem}_profile{figure.suffix}")
-    finals = {g.name: analysis.run_scores(result.groups[g.name], args.at_step)[0] for g in result.estimates
-              if g.name not in arms}
-    finals = {name: values for name, values in finals.items() if len(values)}
+    # one budget for every group, so that no group's final evaluation is taken further on than another's
+    step = args.at_step or min(max(trained_so_far(run)[0] for run in runs) for name, runs in groups.items()
+                               if name not in arms)
+    finals = {name: values for name, runs in groups.items() if name not in arms
+              and len(values := analysis.run_scores(runs, step)[0])}
     if finals:
-        where = f"at step {args.at_step:,}" if args.at_step else "at each run's end"
-        plotting.plot_performance_profile(finals, score=f"final evaluation return {where}").figure.savefig(
+        plotting.plot_performance_profile(finals, score=f"final evaluation return at step {step:,}").figure.savefig(
             profile, dpi=110)
         print(f"performance profile: {profile}")
+    else:
+        print(f"performance profile: none, no run reached step {step:,}")
 
 
 def _pair(text: str, groups: dict) -> tuple[str, str]:
