@@ -45,9 +45,9 @@ system-deps:
 report: $(STAMP) system-deps
 	$(PY) -m hw4lib report $(REPORT_FLAGS)
 
-# Reference runs: shipped defaults, SEEDS in parallel on WORKERS processes, except that TD3's
-# exploring actor is pinned to the handout's target actor, as results/td3 was trained (TD3's default
-# became the online actor by the ten-pair ablation; those runs are results/ablations/td3-online).
+# Reference runs: shipped defaults, SEEDS in parallel on WORKERS processes, except that TD3 explores
+# with the handout's target actor, as in the runs the report shows (TD3Config's default is the online
+# actor; its runs are results/ablations/td3-online).
 SEEDS   ?= 0 1 2 3 4
 WORKERS ?= 2
 STEPS   ?= 300000

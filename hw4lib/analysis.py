@@ -5,8 +5,9 @@ and the one ``summary`` of a results tree. It returns arrays and dataclasses; ``
 Few seeds are reported as Agarwal et al. (2021, "Deep RL at the Edge of the Statistical Precipice", the
 rliable library) recommend: the interquartile mean (IQM), 95% percentile bootstrap intervals over runs,
 the probability of improvement P(X > Y) and performance profiles, with rliable's definitions computed by
-``scipy.stats``. Every bootstrap has a fixed seed, so a table is the same on every call. With 3-10 runs
-the intervals are wide, and if anything too narrow (a percentile bootstrap under-covers at so few runs).
+``scipy.stats``. Every bootstrap has a fixed seed, so a table is the same on every call. With 5-10 runs
+the intervals are wide, and if anything too narrow (a percentile bootstrap under-covers at so few runs);
+with fewer than five the tables and bands give the range over the runs instead (``estimate``).
 """
 
 from __future__ import annotations
@@ -26,6 +27,10 @@ from .runs import Run, load_runs, trained_so_far, up_to
 BOOTSTRAP_SEED = 0
 BOOTSTRAP_RESAMPLES = 10_000
 SCORE_NAMES = ("final eval", "last three")
+# Under five runs a 95% percentile bootstrap interval is about [min, max] and covers far less than 95%,
+# so the tables and bands show the range over the runs there, named as such.
+MIN_RUNS_FOR_CI = 5
+CI, RANGE = "95% CI", "range"
 
 
 def _require(runs: Sequence[Run]) -> None:
@@ -163,8 +168,9 @@ def bootstrap_band(values: np.ndarray, *, confidence: float = 0.95, n_resamples:
 
 def evaluation_summary(runs: Sequence[Run], *, confidence: float = 0.95, n_resamples: int = 2000,
                        seed: int = BOOTSTRAP_SEED) -> dict[str, np.ndarray]:
-    """Per evaluation step: mean over seeds of ``mean_return``, its bootstrap band, and
-    how many seeds have that step (a run still going has fewer steps than the others)."""
+    """Per evaluation step: mean over seeds of ``mean_return``, its band, and how many seeds have that
+    step (a run still going, or one not extended, has fewer steps than the others). The band is the
+    bootstrap interval where at least ``MIN_RUNS_FOR_CI`` seeds have the step, else their range."""
     steps = np.unique(np.concatenate([np.asarray(r.evaluations["step"], dtype=float) for r in runs]
                                      or [np.array([])]))
     table = np.full((len(runs), len(steps)), np.nan)
@@ -172,7 +178,11 @@ def evaluation_summary(runs: Sequence[Run], *, confidence: float = 0.95, n_resam
         index = np.searchsorted(steps, run.evaluations["step"])
         table[k, index] = run.evaluations["mean_return"]
     mean, low, high = bootstrap_band(table, confidence=confidence, n_resamples=n_resamples, seed=seed)
-    return {"step": steps, "mean": mean, "low": low, "high": high, "seeds": np.sum(~np.isnan(table), axis=0)}
+    seeds = np.sum(~np.isnan(table), axis=0)
+    few = (seeds > 0) & (seeds < MIN_RUNS_FOR_CI)
+    with np.errstate(invalid="ignore"):
+        low[few], high[few] = np.nanmin(table[:, few], axis=0), np.nanmax(table[:, few], axis=0)
+    return {"step": steps, "mean": mean, "low": low, "high": high, "seeds": seeds}
 
 
 # ---- scores per run ---------------------------------------------------------
@@ -331,11 +341,30 @@ def ablations(reference: Sequence[Run], arm_dirs: Sequence[str | Path], at_step:
 # ---- interval estimates and improvements -------------------------------------------
 @dataclass(frozen=True)
 class Estimate:
-    """A point estimate with its 95% percentile bootstrap interval (nan bounds: under two runs)."""
+    """A point estimate with its interval: ``kind`` is ``CI`` (the 95% percentile bootstrap interval, at
+    least ``MIN_RUNS_FOR_CI`` runs), ``RANGE`` (min and max over the runs, fewer of them) or "" (none:
+    nan bounds)."""
 
     point: float
     low: float
     high: float
+    kind: str = ""
+
+
+NOTHING = Estimate(float("nan"), float("nan"), float("nan"))
+
+
+def estimate(values: ArrayLike, statistic: Callable[..., Any] = iqm) -> Estimate:
+    """``statistic`` of the runs' scores with the interval their number supports (``Estimate``)."""
+    values = np.asarray(values, dtype=float)
+    if values.size == 0:
+        return NOTHING
+    point = float(statistic(values))
+    if values.size >= MIN_RUNS_FOR_CI:
+        return Estimate(point, *bootstrap_ci(values, statistic), kind=CI)
+    if values.size > 1:
+        return Estimate(point, float(values.min()), float(values.max()), kind=RANGE)
+    return Estimate(point, float("nan"), float("nan"))
 
 
 @dataclass(frozen=True)
@@ -354,15 +383,13 @@ def _last_steps(runs: Sequence[Run]) -> tuple[int, ...]:
 
 def interval_estimates(groups: Mapping[str, Sequence[Run]], step: int | None = None) -> list[GroupEstimates]:
     """Per group of the runs that reached ``step`` (None: every run at its end): how many, and the IQM and
-    mean of the final evaluation and the last-three score with their 95% percentile bootstrap intervals."""
+    mean of the final evaluation and the last-three score, each with its interval (``estimate``)."""
     found = []
     for name, runs in groups.items():
         cut = runs_at(runs, step)
         scores = run_scores(cut)
         found.append(GroupEstimates(name, _last_steps(cut), len(scores[0]), {
-            score: {label: Estimate(float(stat(values)), *bootstrap_ci(values, stat)) if len(values)
-                    else Estimate(float("nan"), float("nan"), float("nan"))
-                    for label, stat in (("IQM", iqm), ("mean", np.mean))}
+            score: {label: estimate(values, stat) for label, stat in (("IQM", iqm), ("mean", np.mean))}
             for score, values in zip(SCORE_NAMES, scores)}))
     return found
 
@@ -379,6 +406,16 @@ class Improvement:
     paired: PairedT | None
 
 
+def _improvement_estimate(x: np.ndarray, y: np.ndarray) -> Estimate:
+    """P(X > Y) with its bootstrap interval when both sides have ``MIN_RUNS_FOR_CI`` runs, else the point
+    alone (a range of P over so few runs says nothing)."""
+    if not (len(x) and len(y)):
+        return NOTHING
+    if min(len(x), len(y)) < MIN_RUNS_FOR_CI:
+        return Estimate(float(_improvement(x, y)), float("nan"), float("nan"))
+    return Estimate(*probability_of_improvement(x, y), kind=CI)
+
+
 def improvements(comparisons: Sequence[tuple[str, Sequence[Run], Sequence[Run], bool]],
                  step: int | None = None) -> list[Improvement]:
     """One per (label, X runs, Y runs, paired), each side's runs that reached ``step``."""
@@ -386,9 +423,7 @@ def improvements(comparisons: Sequence[tuple[str, Sequence[Run], Sequence[Run], 
     for label, x_runs, y_runs, paired in comparisons:
         x_runs, y_runs = runs_at(x_runs, step), runs_at(y_runs, step)
         x, y = run_scores(x_runs), run_scores(y_runs)
-        nothing = Estimate(float("nan"), float("nan"), float("nan"))
-        probability = {score: Estimate(*probability_of_improvement(a, b)) if len(a) and len(b) else nothing
-                       for score, a, b in zip(SCORE_NAMES, x, y)}
+        probability = {score: _improvement_estimate(a, b) for score, a, b in zip(SCORE_NAMES, x, y)}
         t = None
         if paired:
             if [r.train_config.seed for r in x_runs] != [r.train_config.seed for r in y_runs]:

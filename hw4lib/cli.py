@@ -164,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "reached); the figure is unchanged")
     p.add_argument("--versus", nargs="+", default=None, metavar="X:Y",
                    help="the groups to compare as P(X > Y) (default: every pair of the groups that are not arms)")
+    p.add_argument("--groups", nargs="+", default=None, metavar="NAME",
+                   help="only these groups (folder names: td3, ddpg, td3-online, sb3-td3, ...), in this order; the "
+                        "figures draw every one of them, arms too (default: every group; the figures leave arms out)")
 
     p = sub.add_parser("report", help="build the submission: the PDF and the single .py",
                        description="Execute every notebook headless, join them in handout order behind a title "
@@ -195,7 +198,15 @@ def _summary(args: argparse.Namespace) -> None:
         if args.at_step is not None and args.at_step < run.evaluations["step"][0]:
             raise UsageError(f"--at-step {args.at_step:,} is before the first evaluation of {run.run_dir} "
                              f"(step {int(run.evaluations['step'][0]):,})")
+    if args.groups:
+        unknown = [name for name in args.groups if name not in groups]
+        if unknown:
+            raise UsageError(f"--groups: no group {', '.join(unknown)} under {args.root}; its groups: "
+                             f"{', '.join(groups)}")
+        groups = {name: groups[name] for name in args.groups}
+        pairs = [(arm, reference) for arm, reference in pairs if arm in groups and reference in groups]
     arms = {arm for arm, _ in pairs}
+    drawn = list(groups) if args.groups else [name for name in groups if name not in arms]
     if args.versus is None:  # every pair of the groups that are not arms, in reverse name order
         names = sorted((n for n in groups if n not in arms), reverse=True)
         versus = [(x, y) for i, x in enumerate(names) for y in names[i + 1:]]
@@ -218,14 +229,12 @@ def _summary(args: argparse.Namespace) -> None:
         print(f"{tables.improvement_table(result.comparisons)}\n")
     figure = args.figure or Path("build") / "summary" / f"{args.root.resolve().name}.png"
     figure.parent.mkdir(parents=True, exist_ok=True)
-    plotting.compare_algorithms({n: r for n, r in groups.items() if n not in arms}).savefig(figure, dpi=110)
+    plotting.compare_algorithms({name: groups[name] for name in drawn}).savefig(figure, dpi=110)
     print(f"figure: {figure}")
     profile = figure.with_name(f"{figure.stem}_profile{figure.suffix}")
     # one budget for every group, so that no group's final evaluation is taken further on than another's
-    step = args.at_step or min(max(trained_so_far(run)[0] for run in runs) for name, runs in groups.items()
-                               if name not in arms)
-    finals = {name: values for name, runs in groups.items() if name not in arms
-              and len(values := analysis.run_scores(runs, step)[0])}
+    step = args.at_step or min(max(trained_so_far(run)[0] for run in groups[name]) for name in drawn)
+    finals = {name: values for name in drawn if len(values := analysis.run_scores(groups[name], step)[0])}
     if finals:
         plotting.plot_performance_profile(finals, score=f"final evaluation return at step {step:,}").figure.savefig(
             profile, dpi=110)

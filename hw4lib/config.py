@@ -9,9 +9,10 @@ from the handout, each a real switch:
   (the TD3 paper does this; the handout updates from t = 1);
 * ``behavior_actor``: which actor explores. The handout selects
   a_t = Π(μ(s_t; θ_tar) + N(0, σ²)), the DDPG and TD3 papers use μ(s_t; θ).
-  TD3 explores with μ(s_t; θ) by default, as the ten-pair ablation decided by its
-  pre-registered rule (results/README.md, "Ten seeds"); DDPG, not measured, keeps
-  the handout's target actor.
+  TD3 explores with μ(s_t; θ) by default: on ten seed pairs it scores higher than
+  with the target actor, past the rule fixed before those runs (results/README.md,
+  "Ten seeds"). DDPG explores with the handout's target actor until its own arm
+  (``sweeps/ddpg-online-10-pairs.toml``) measures the online one.
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ class DDPGConfig:
 class TD3Config(DDPGConfig):
     """Algorithm 2 (TD3): DDPG plus twin critics, target smoothing and a delayed actor."""
 
-    behavior_actor: Literal["target", "online"] = _field(  # the ten-pair ablation's decision (results/README.md)
+    behavior_actor: Literal["target", "online"] = _field(  # online: better on ten seed pairs (results/README.md)
         "online",
         "deviation switch: 'target' explores with μ(s; θ_tar) as the handout, 'online' with μ(s; θ) as the papers")
     target_noise: float = _field(0.2, "target policy smoothing noise σ' (std of ε before clipping)")

@@ -117,13 +117,12 @@ class Runs:
 def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     """The runs of ``algo`` on ``env_id`` from ``HW4_RESULTS`` (default ``results/``); with none, or with
     ``HW4_TRAIN_STEPS`` set, ``HW4_TRAIN_SEEDS`` seeds (default 1) of the shipped defaults trained here for
-    ``HW4_TRAIN_STEPS`` (default 20,000) steps. Shows which runs it found in a table."""
+    ``HW4_TRAIN_STEPS`` (default 20,000) steps. ``run_listing`` shows which runs it found."""
     from IPython.display import display
 
     from . import sweep, training
     from .config import TrainConfig
-    from .runs import load_run, load_runs, trained_so_far
-    from .tables import make_table
+    from .runs import load_run, load_runs
 
     results = Path(os.environ.get("HW4_RESULTS", ROOT / "results"))
     here = ROOT / "build" / "notebook-runs"
@@ -156,18 +155,37 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
                                             workers=min(n_seeds, os.cpu_count() or 1), overwrite=True,
                                             progress=False)
         runs = [load_run(folder) for folder in folders]  # the wall times are in their metadata.json
-    listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.metadata.get("status", "?"),
-                f"{trained_so_far(run)[0]:,}/{run.train_config.total_steps:,}", f"{len(run.episodes['episode'])}",
-                f"{len(run.evaluations['step'])}"] for run in runs]
-    running = [run for run in runs if run.metadata.get("status") != "complete"]
-    display(make_table(["run folder", "seed", "status", "env steps", "training episodes", "evaluations"], listing,
-                       caption="" if not running else f"{len(running)} of {len(runs)} run(s) are not complete: the "
-                       "figures and tables show them as far as they got."))
     others = []
     if other is not None:
         others = [run for run in load_runs(source / other) if run.train_config.env_id == env_id]
         print(f"{other.upper()} runs for the comparisons: {len(others)} in {shown_path(source / other)}")
     return Runs(runs, source, others)
+
+
+def run_listing(runs: list):
+    """The run folders as a table: seed, status, steps trained, episodes and evaluations."""
+    from .runs import trained_so_far
+    from .tables import make_table
+
+    listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.metadata.get("status", "?"),
+                f"{trained_so_far(run)[0]:,}/{run.train_config.total_steps:,}", f"{len(run.episodes['episode'])}",
+                f"{len(run.evaluations['step'])}"] for run in runs]
+    running = [run for run in runs if run.metadata.get("status") != "complete"]
+    return make_table(["run folder", "seed", "status", "env steps", "training episodes", "evaluations"], listing,
+                      caption="" if not running else f"{len(running)} of {len(runs)} run(s) are not complete: the "
+                      "figures and tables show them as far as they got.")
+
+
+def what_was_run(runs: list, name: str) -> str:
+    """One sentence: how many seeds, how many steps, from which folder."""
+    from .runs import trained_so_far
+
+    ends = sorted({trained_so_far(run)[0] for run in runs})
+    steps = f"{ends[0]:,}" if len(ends) == 1 else f"{ends[0]:,} to {ends[-1]:,}"
+    seeds = sorted(run.train_config.seed for run in runs)
+    span = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
+    return (f"{name}: {len(runs)} run(s) ({span}) of {steps} env steps on {runs[0].train_config.env_id}, from "
+            f"`{shown_path(Path(runs[0].run_dir).parent)}`, with the config below.")
 
 
 def reported_config(algo: str, results: Path) -> Any:
@@ -190,24 +208,40 @@ def reported_config(algo: str, results: Path) -> Any:
     return config
 
 
-def hyperparameters(runs: list):
+def hyperparameters(runs: list, meanings: bool = True):
     """The first run's config with the handout's symbols (``tables.hyperparameter_table``), with a note
     when the runs do not share one config."""
     from .tables import hyperparameter_table
 
-    if len({(run.agent_config, replace(run.train_config, seed=0)) for run in runs}) > 1:
-        print(f"note: the {len(runs)} runs do not share one config; the table shows the first")
-    return hyperparameter_table(runs[0])
+    from .config import differences
+
+    first = runs[0]
+    differ = sorted({name for run in runs[1:] for name in {**differences(first.agent_config, run.agent_config),
+                                                            **differences(replace(first.train_config, seed=0),
+                                                                          replace(run.train_config, seed=0))}})
+    if differ:
+        print(f"the {len(runs)} runs differ in {', '.join(differ)}; the table shows {first.run_dir.name}'s")
+    return hyperparameter_table(runs[0], meanings=meanings)
 
 
 def spread(values: np.ndarray) -> str:
-    """mean ± sample std over seeds, with the 95% bootstrap interval of the mean"""
-    from .analysis import bootstrap_ci
+    """mean ± sample std over seeds, with the interval of the mean (``analysis.estimate``: the 95% CI with
+    five seeds or more, the range with fewer)"""
+    from .analysis import estimate
 
     if len(values) < 2:
         return f"{values.mean():.1f} (one seed)"
-    low, high = bootstrap_ci(values, np.mean)
-    return f"{values.mean():.1f} ± {values.std(ddof=1):.1f} (95% CI of the mean [{low:.1f}, {high:.1f}])"
+    e = estimate(values, np.mean)
+    return f"{e.point:.1f} ± {values.std(ddof=1):.1f} ({e.kind} of the mean [{e.low:.1f}, {e.high:.1f}])"
+
+
+def interval_text(values: np.ndarray, statistic_name: str = "IQM") -> str:
+    """'IQM 2012.6 [95% CI 1306.7, 2770.3] over 10 seeds' (the range under five seeds)."""
+    from .analysis import estimate, iqm
+
+    e = estimate(values, iqm if statistic_name == "IQM" else np.mean)
+    bounds = f" [{e.kind} {e.low:.1f}, {e.high:.1f}]" if e.kind else ""
+    return f"{statistic_name} {e.point:.1f}{bounds} over {len(values)} seed(s)"
 
 
 def collapse(runs: list, rows: list[dict]) -> None:
@@ -275,3 +309,33 @@ def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:
                      f"{result['length']} steps."))
     display(render.video_display(result))
     return result
+
+
+RULE_T, RULE_PAIRS = 2.26, 10  # results/README.md: switch to the online actor iff the ten-pair paired t >= 2.26
+
+
+def exploring_actor(reported: dict[str, list], source: Path, at_step: int = 300_000):
+    """The pre-registered rule for each algorithm's exploring actor, as a table: the arm that explores with
+    the online actor against the reported runs (the target actor), seed-paired on the last-three score at
+    ``at_step``; the default switches to 'online' only if the paired t over ten pairs is at least 2.26."""
+    from .config import AGENT_CONFIGS
+    from .tables import make_table
+
+    rows = []
+    for algo, runs in reported.items():
+        online = [a for a in (arms(runs, source, at_step=at_step) if runs else [])
+                  if a.changed.get("behavior_actor", (None, None))[1] == "online"]
+        default = AGENT_CONFIGS[algo]().behavior_actor
+        if not online:
+            rows.append([algo.upper(), "0", "–", "–", f"no arm here yet; default '{default}'"])
+            continue
+        t = online[0].paired()
+        if t.n < RULE_PAIRS:
+            verdict = f"{t.n} of {RULE_PAIRS} pairs: the rule waits; default '{default}'"
+        else:
+            verdict = (f"t {'≥' if t.t >= RULE_T else '<'} {RULE_T}: "
+                       + ("switch to 'online'" if t.t >= RULE_T else "stay 'target'") + f"; default '{default}'")
+        rows.append([algo.upper(), str(t.n), f"{t.mean:+.1f} ± {t.std:.1f}", f"{t.t:.2f}", verdict])
+    return make_table(["algorithm", "pairs", "online - target: mean ± std", "paired t", "rule and default"], rows,
+                      caption=f"Per seed, the mean of the last three evaluations up to step {at_step:,}, the arm "
+                      "exploring with the online actor minus the run with the target actor.")

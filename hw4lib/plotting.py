@@ -3,7 +3,8 @@
 * ``plot_training_returns``: the handout's figure, the return of the *training* episodes (with
   exploration noise) against the episode number, one thin line per seed, a smoothed mean in bold;
 * ``plot_evaluations``: the deterministic evaluation return μ(s; θ) against env steps, the mean over
-  seeds with a 95% bootstrap band, and the TD3 paper's Hopper numbers (Fujimoto et al. 2018);
+  seeds with a 95% bootstrap band (the range under five seeds), a mark where the number of seeds
+  changes, and beside TD3 runs the TD3 paper's Hopper numbers (Fujimoto et al. 2018);
 * ``compare_algorithms``: DDPG and TD3 on the same axes;
 * ``plot_performance_profile``: the fraction of runs above each return;
 * ``plot_ablation``: an arm against the reference runs (``analysis.ablations``).
@@ -23,7 +24,8 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter
 
-from .analysis import Ablation, _require, evaluation_summary, mean_over_seeds, moving_average, performance_profile
+from .analysis import MIN_RUNS_FOR_CI, Ablation, _require, evaluation_summary, mean_over_seeds, moving_average, \
+    performance_profile
 from .runs import Run
 
 TD3_PAPER_HOPPER: tuple[tuple[int, float, float | None], ...] = (
@@ -34,7 +36,7 @@ TD3_PAPER_HOPPER: tuple[tuple[int, float, float | None], ...] = (
     (1_000_000, 3391.0, None),
 )
 """(env steps, mean return, std or None): TD3 on Hopper in Fujimoto et al. (2018),
-10 seeds, deterministic evaluation. Plotted by ``plot_evaluations(reference=True)``."""
+10 seeds, deterministic evaluation. Plotted beside TD3 runs by ``plot_evaluations(reference=True)``."""
 
 _REFERENCE_GID = "td3-paper-reference"
 _EVAL_MEAN_GID = "evaluation-mean"
@@ -72,8 +74,12 @@ def plot_training_returns(runs: Sequence[Run], ax: Axes | None = None, smooth: i
     mean, count = mean_over_seeds([run.episodes["return"] for run in runs])
     episodes = np.arange(1, len(mean) + 1)
     window = f", {smooth}-episode moving average" if smooth > 1 else ""
+    fewer = np.flatnonzero(count < len(runs))  # past the episode count of the seed with the fewest episodes
+    after = f" (fewer after episode {int(episodes[fewer[0]]) - 1:,})" if fewer.size and len(runs) > 1 else ""
     ax.plot(episodes, moving_average(mean, smooth), lw=2.2, color=color, gid="mean",
-            label=f"{name}: mean of {len(runs)} seeds{window}")
+            label=f"{name}: mean of {len(runs)} seeds{after}{window}")
+    if after:
+        ax.axvline(episodes[fewer[0]] - 1, color=color, ls=":", lw=1.0, gid="seed-count-change", label="_nolegend_")
     ax.set_xlabel("episode")
     ax.set_ylabel("episodic return (training, with exploration noise)")
     env = runs[0].train_config.env_id
@@ -81,7 +87,7 @@ def plot_training_returns(runs: Sequence[Run], ax: Axes | None = None, smooth: i
         ax.set_title(f"{name} on {env}: training episodes")
     ax.grid(alpha=0.3)
     ax.legend(fontsize="small", loc="upper left", title_fontsize="small",
-              title="episode i: mean over the seeds that reach episode i")
+              title="episode i: mean over the seeds that reach it")
     return ax
 
 
@@ -95,13 +101,13 @@ def _draw_reference(ax: Axes, x_max: float) -> None:
     if not points:  # say so rather than leave the reader looking for it
         first = TD3_PAPER_HOPPER[0][0]
         ax.plot([], [], "D", color="black", gid=_REFERENCE_GID,
-                label=f"TD3 paper on Hopper: first point at {first:,} steps, beyond this x range")
+                label=f"TD3 paper's TD3 on Hopper: first point at {first:,} steps, beyond this x range")
         return
     steps = np.array([p[0] for p in points], dtype=float)
     means = np.array([p[1] for p in points])
     errors = np.array([p[2] if p[2] is not None else 0.0 for p in points])
     container = ax.errorbar(steps, means, yerr=errors, fmt="D", color="black", ms=6, capsize=4, lw=1.2, zorder=5,
-                            label="TD3 paper on Hopper (Fujimoto et al. 2018): mean ± std of 10 seeds")
+                            label="TD3 paper's TD3 on Hopper (Fujimoto et al. 2018): mean ± std of 10 seeds")
     container.hw4lib_reference = True
     container.lines[0].set_gid(_REFERENCE_GID)
 
@@ -112,16 +118,33 @@ def _steps_label(x: float, _pos: int | None = None) -> str:
     return f"{x / 1e3:g}k" if abs(x) >= 1000 else f"{x:g}"
 
 
+def _seed_counts(steps: np.ndarray, seeds: np.ndarray) -> list[tuple[float, int]]:
+    """(first step, seeds) of each stretch of the curve with one number of seeds."""
+    return [(float(steps[i]), int(seeds[i])) for i in range(len(seeds)) if i == 0 or seeds[i] != seeds[i - 1]]
+
+
+def _band_label(seeds: np.ndarray, confidence: float) -> str:
+    ci, few = bool((seeds >= MIN_RUNS_FOR_CI).any()), bool(((seeds > 1) & (seeds < MIN_RUNS_FOR_CI)).any())
+    if ci and few:
+        return f"{confidence:.0%} bootstrap CI over seeds (their range where under {MIN_RUNS_FOR_CI})"
+    return f"{confidence:.0%} bootstrap CI over seeds" if ci else "range over seeds"
+
+
+def _legend_below(ax: Axes) -> None:
+    """Under the axes, in two columns: the curves rise into every corner of the plot."""
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
+
+
 def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | None = None,
                      reference: bool = True, *, color: str | None = None, confidence: float = 0.95,
                      n_resamples: int = 2000, seed: int = 0) -> Axes:
-    """Deterministic evaluation return against env steps: mean over seeds and a
-    ``confidence`` bootstrap band over seeds.
+    """Deterministic evaluation return against env steps: the mean over seeds and a band, the
+    ``confidence`` bootstrap interval over seeds (their range where fewer than five have the step).
 
-    Each step averages the seeds that have it (a shorter run drops out at
-    its end). Call it again on the same ``ax`` for another algorithm: each call
-    takes the next color. ``reference`` marks the TD3 paper's Hopper numbers
-    within the x range.
+    Each step averages the seeds that have it (a shorter run drops out at its end); where the number
+    of seeds changes, a dotted line marks it and the legend says how many. Call it again on the same
+    ``ax`` for another group: each call takes the next color. ``reference`` marks the TD3 paper's
+    Hopper numbers within the x range, beside TD3 runs only (the points are TD3's).
     """
     _require(runs)
     ax = _axes(ax)
@@ -130,23 +153,26 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
     color = color or f"C{len(previous)}"
     name = label or _algo_name(runs)
     episodes = runs[0].train_config.eval_episodes
-    some_missing = summary["seeds"].size and summary["seeds"].min() < len(runs)
-    fewer = " (each step: the seeds evaluated there)" if some_missing else ""
+    counts = _seed_counts(summary["step"], summary["seeds"])
+    seeds = f"{len(runs)} seeds" if len(counts) <= 1 else ", ".join(
+        f"{n} from {_steps_label(step)}" if i else f"{n} seeds" for i, (step, n) in enumerate(counts))
     ax.plot(summary["step"], summary["mean"], color=color, lw=2.0, marker="o" if len(summary["step"]) < 3 else None,
-            gid=_EVAL_MEAN_GID, label=f"{name}: mean of {len(runs)} seeds{fewer}")
+            gid=_EVAL_MEAN_GID, label=f"{name}: mean of {seeds}")
     ax.fill_between(summary["step"], summary["low"], summary["high"], color=color, alpha=0.2, lw=0,
-                    label=f"{name}: {confidence:.0%} bootstrap CI over seeds")
-    if reference or any(line.get_gid() == _REFERENCE_GID for line in ax.lines):
+                    label=f"{name}: {_band_label(summary['seeds'], confidence)}")
+    for step, _ in counts[1:]:  # where seeds drop out (runs that end earlier) or join
+        ax.axvline(step, color=color, ls=":", lw=1.0, gid="seed-count-change", label="_nolegend_")
+    if (reference and _algo_name(runs) == "TD3") or any(line.get_gid() == _REFERENCE_GID for line in ax.lines):
         x_max = max(float(np.max(line.get_xdata())) for line in ax.lines if line.get_gid() == _EVAL_MEAN_GID
                     and len(line.get_xdata()))
         _draw_reference(ax, x_max)
     ax.set_xlabel("environment steps")
     ax.xaxis.set_major_formatter(FuncFormatter(_steps_label))
-    ax.set_ylabel(f"evaluation return\n(deterministic μ(s; θ), mean of {episodes} episodes)")
+    ax.set_ylabel(f"evaluation return\n(μ(s; θ), mean of {episodes} episodes)")
     if not ax.get_title():
         ax.set_title(f"{name} on {runs[0].train_config.env_id}: deterministic evaluation")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize="small", loc="upper left")
+    _legend_below(ax)
     return ax
 
 
@@ -170,7 +196,8 @@ def compare_algorithms(groups: Mapping[str, Sequence[Run]], *, reference: bool =
 def plot_performance_profile(groups: Mapping[str, Sequence[float] | np.ndarray], ax: Axes | None = None,
                              taus: np.ndarray | None = None, *, score: str = "final evaluation return") -> Axes:
     """Performance profile (Agarwal et al. 2021): for each return τ, the fraction of runs scoring above τ,
-    with a 95% bootstrap band over runs (``analysis.performance_profile``); one curve per group of per-run
+    with a 95% bootstrap band over runs where a group has five or more (``analysis.performance_profile``);
+    one curve per group of per-run
     scores (``analysis.run_scores``). It shows every run, not one summary: a curve above another at every
     τ dominates it."""
     values = {name: np.asarray(s, dtype=float) for name, s in groups.items() if len(s)}
@@ -184,8 +211,9 @@ def plot_performance_profile(groups: Mapping[str, Sequence[float] | np.ndarray],
     for i, (name, s) in enumerate(values.items()):
         fraction, low, high = performance_profile(s, taus)
         ax.plot(taus, fraction, color=f"C{i}", lw=2.0, drawstyle="steps-post", label=f"{name}: {len(s)} runs")
-        ax.fill_between(taus, low, high, color=f"C{i}", alpha=0.2, lw=0, step="post",
-                        label=f"{name}: 95% bootstrap CI over runs")
+        if len(s) >= MIN_RUNS_FOR_CI:  # below that, no band: each run is a step of the curve
+            ax.fill_between(taus, low, high, color=f"C{i}", alpha=0.2, lw=0, step="post",
+                            label=f"{name}: 95% bootstrap CI over runs")
     ax.set_xlabel(f"τ: {score}")
     ax.set_ylabel("fraction of runs with score > τ")
     ax.set_ylim(-0.02, 1.02)

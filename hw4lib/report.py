@@ -4,9 +4,9 @@
 ``build/executed/``, and joins them into one document: the answers first, in
 handout order (Problem 1: the proofs and the checks in brief; 2.1 the environment;
 2.2 DDPG; 2.3 TD3; 3 Survey; the collaboration and language-model statements
-from ``report.toml``), then an appendix, the research log: every notebook cell
-tagged ``appendix`` (ablations, spread tables, overestimation measurements,
-per-arm curves, the numerical checks in full), in notebook order. nbconvert's
+from ``report.toml``), then the appendix: every notebook cell tagged ``appendix``
+(the numerical checks in full, run listings, code listings, full configs,
+overestimation measurements, spread tables, ablations), in notebook order. nbconvert's
 LaTeX exporter and xelatex typeset it. Cells tagged ``build-log`` (rendering
 backends, timings) keep their outputs in the executed notebooks and in
 ``build/hw4_report.log``, never in the PDF. ``bundle.write_bundle`` writes the
@@ -109,16 +109,13 @@ APPENDIX_TAG, BUILD_LOG_TAG = "appendix", "build-log"
 # where each notebook's collaboration note goes: under its section's heading
 SECTION_HEADING = {NOTEBOOKS[0]: "# Problem 1", NOTEBOOKS[1]: "# 2.2", NOTEBOOKS[2]: "# 2.3"}
 APPENDIX_INTRO = (
-    "# Appendix: research log\n\n"
-    "Not part of the answers: what they rest on, kept for the reader who wants to check them. The "
-    "numerical checks of Problem 1 in full, the measurements behind the DDPG and TD3 results "
-    "(critic overestimation, the spread of late evaluations, the DDPG-TD3 comparison curves) and the "
-    "ablations that chose the defaults, each computed from the committed run folders like the answers.")
-FRONT_LATEX = (r"The answers come first, in the handout's order: Problem 1 (the proofs, then their numerical "
-               r"checks in brief), 2.1 the environment, 2.2 DDPG, 2.3 TD3, 3 the survey, and the collaboration "
-               r"and language-model statements. The research log behind them (ablations, spread tables, "
-               r"overestimation measurements, per-arm curves, the checks in full) is the appendix, from "
-               r"page~\pageref{hw4-appendix} on.")
+    "# Appendix\n\n"
+    "What the answers rest on: the numerical checks of Problem 1 in full; for DDPG and TD3 the run folders, "
+    "the code of each algorithm's lines, the full configs, the critics' overestimation, the spread of late "
+    "evaluations, the ablations that chose the defaults and the peer's settings.")
+FRONT_LATEX = (r"Problem 1 (the proofs, then their numerical checks in brief), 2.1 the environment, 2.2 DDPG, "
+               r"2.3 TD3, 3 the survey, and the collaboration and language-model statements; the appendix, from "
+               r"page~\pageref{hw4-appendix} on, holds what the answers rest on.")
 
 
 def _tags(cell) -> set[str]:

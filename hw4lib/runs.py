@@ -456,6 +456,10 @@ class RunFolder:
     def agent_config(self) -> DDPGConfig:
         return read_agent_config(self.path)
 
+    def section(self, name: str) -> dict[str, Any] | None:
+        """A top-level section of config.json that ``write_config`` took as ``extra`` (None if absent)."""
+        return _config_json(self.path).get(name)
+
     def train_config(self) -> TrainConfig:
         return read_train_config(self.path)
 

@@ -116,7 +116,7 @@ def run_job(job: Job) -> dict[str, Any]:
 def _heap_not_mmap() -> None:
     """Undo what Dask's nanny sets for its workers, MALLOC_TRIM_THRESHOLD_=65536: setting it turns off
     glibc's adaptive mmap threshold, so every tensor above 128 KiB (a 256 x 400 activation) is mmap'd
-    and unmapped again, and page faults took half of the CPU time (training 1.3x slower, measured)."""
+    and unmapped again, and page faults take half of the CPU time (training 1.3x slower: docs/cluster.md)."""
     if "MALLOC_TRIM_THRESHOLD_" not in os.environ or not sys.platform.startswith("linux"):
         return
     import ctypes

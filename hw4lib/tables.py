@@ -11,8 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from .analysis import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, SCORE_NAMES, Ablation, Estimate, GroupEstimates, \
-    Improvement, Spread, Summary
+from .analysis import CI, MIN_RUNS_FOR_CI, RANGE, SCORE_NAMES, Ablation, Estimate, GroupEstimates, Improvement, \
+    Spread, Summary
 from .config import field_help
 from .rollout import ValueBias
 from .runs import Run
@@ -169,14 +169,12 @@ def display_table(rows: Sequence[Mapping[str, Any]]) -> Table:
             first += f" ({s['reached']})"
         cells.append([name, cell(r, *final, sep=at, pm=pm), cell(r, *best, sep=at, pm=pm),
                       cell(r, ("training_return", one), sep=comma, pm=pm), first, cell(r, *trained, sep=comma, pm=pm)])
-    same = "; ".join(x for x in (f"last evaluation at step {seeds[0]['final_step']:,}" if same_final else "",
-                                 f"{seeds[0]['total_steps']:,} steps trained" if same_total else "") if x)
+    same = ", ".join(x for x in (f"{seeds[0]['total_steps']:,} steps" if same_total else "",
+                                 f"last evaluation at {seeds[0]['final_step']:,}" if same_final else "") if x)
     threshold = s["threshold"]
-    caption = ((f"Every seed: {same}. " if same else "")
-               + "Final eval return: mean of the deterministic episodes of the last evaluation; best: the highest "
-               f"evaluation; train return: mean of the last 10 training episodes (with noise); first eval ≥ "
-               f"{threshold:g}: its step and the wall time to it; k: thousand env steps. Last two rows: mean and "
-               "sample std over seeds (threshold column: over the seeds that reached it).")
+    caption = ((f"All seeds: {same}. " if same else "")
+               + "Best: the highest evaluation; train return: with exploration noise; k: 1,000 steps; last two "
+               "rows: mean and std.")
     header = ["seed", "final eval return" if same_final else "final eval return, at step",
               "best eval return, at step", "train return (last 10)", f"first eval ≥ {threshold:g}: step, time",
               "wall time" if same_total else "trained: steps, wall time"]
@@ -202,9 +200,10 @@ def _value(value: Any) -> str:
     return str(value)
 
 
-def hyperparameter_table(run: Run) -> Table:
+def hyperparameter_table(run: Run, *, meanings: bool = True) -> Table:
     """The run's agent config and training budget, the handout's symbol beside each field, the two
-    deviations from the handout (``learning_starts``, ``behavior_actor``) marked."""
+    deviations from the handout (``learning_starts``, ``behavior_actor``) marked. ``meanings=False``: no
+    meaning column, the rows in two halves side by side (a quarter of the height, for the answers)."""
     config, train = run.agent_config, run.train_config
     cells, latex_cells = [], []
     rows = [(f.name, getattr(config, f.name), field_help(type(config))[f.name][1]) for f in fields(config)]
@@ -220,12 +219,20 @@ def hyperparameter_table(run: Run) -> Table:
             cells.append([f"`{name}`", symbol_md, _value(value), meaning])
             latex_cells.append([r"\texttt{" + _latex_escape(name) + "}", symbol_tex])
         latex_cells[-1] += [_latex_escape(_value(value)), _latex_escape(meaning)]
-    caption = (f"{run.algo.upper()} config of {run.run_dir.name} (seed {train.seed}). "
-               "Deviations from the handout: learning_starts (uniform-random warm-up without updates) "
-               "and behavior_actor (which actor explores).")
-    header = ["field", "symbol", "value", "meaning"]  # a paragraph column for the long meanings
-    return make_table(header, cells, latex_cells=latex_cells, caption=caption,
-                      colspec=r"lllp{0.5\linewidth}", float_=True)
+    caption = (f"{run.algo.upper()} config of {run.run_dir.name} (seed {train.seed}); in bold the two deviations "
+               "from the handout: learning_starts (uniform-random warm-up) and behavior_actor (which actor explores).")
+    if meanings:  # a paragraph column for the long meanings
+        return make_table(["field", "symbol", "value", "meaning"], cells, latex_cells=latex_cells, caption=caption,
+                          colspec=r"lllp{0.5\linewidth}", float_=True)
+    half = (len(cells) + 1) // 2
+    pad = [["", "", ""]] * (2 * half - len(cells))
+
+    def halves(table: list[list[str]]) -> list[list[str]]:
+        rows = [row[:3] for row in table] + pad
+        return [left + right for left, right in zip(rows[:half], rows[half:])]
+
+    return make_table(["field", "symbol", "value"] * 2, halves(cells), latex_cells=halves(latex_cells),
+                      caption=caption, colspec="lll|lll")
 
 
 # ---- the analysis's numbers as tables ------------------------------------------------
@@ -236,8 +243,13 @@ def _steps_span(steps: tuple[int, ...]) -> str:
 def _interval(e: Estimate, digits: int = 1) -> str:
     if not np.isfinite(e.point):
         return "–"
-    bounds = f" [{e.low:.{digits}f}, {e.high:.{digits}f}]" if np.isfinite(e.low) else ""
+    bounds = f" [{e.low:.{digits}f}, {e.high:.{digits}f}]" if e.kind else ""
     return f"{e.point:.{digits}f}{bounds}"
+
+
+def _kind(estimates: Sequence[Estimate]) -> str:
+    """What a row's brackets hold: the interval of its estimates (one kind per row: one n per row)."""
+    return next((e.kind for e in estimates if e.kind), "–")
 
 
 def _spread_text(values: np.ndarray, sign: str = "") -> str:
@@ -247,28 +259,27 @@ def _spread_text(values: np.ndarray, sign: str = "") -> str:
 
 
 def interval_table(estimates: Sequence[GroupEstimates]) -> Table:
-    """``analysis.interval_estimates``: per group, n and IQM and mean [95% CI] of both scores."""
-    header = ["runs", "last eval step", "n"] + [f"{score}: {stat} [95% CI]" for score in SCORE_NAMES
-                                                 for stat in ("IQM", "mean")]
-    cells = [[g.name, _steps_span(g.last_steps), str(g.n)]
-             + [_interval(g.scores[score][stat]) for score in SCORE_NAMES for stat in ("IQM", "mean")]
-             for g in estimates]
-    caption = ("IQM: interquartile mean over runs (scipy.stats.trim_mean, 25% cut from each end, rounded down: "
-               "1 of 5 runs, none of 3, so there IQM = mean); [95% CI]: "
-               f"percentile bootstrap over runs, {BOOTSTRAP_RESAMPLES:,} resamples, seed {BOOTSTRAP_SEED} "
-               "(Agarwal et al. 2021); none for a single run. Final eval: the last deterministic evaluation; "
-               "last three: the mean of the last three.")
+    """``analysis.interval_estimates``: per group, n, and IQM and mean [interval] of both scores."""
+    header = ["runs", "last eval step", "n", "[interval]"] + [f"{score}: {stat}" for score in SCORE_NAMES
+                                                               for stat in ("IQM", "mean")]
+    cells = []
+    for g in estimates:
+        values = [g.scores[score][stat] for score in SCORE_NAMES for stat in ("IQM", "mean")]
+        cells.append([g.name, _steps_span(g.last_steps), str(g.n), _kind(values)] + [_interval(e) for e in values])
+    caption = (f"IQM: interquartile mean. [{CI}]: percentile bootstrap over runs ({MIN_RUNS_FOR_CI} or more); "
+               f"[{RANGE}]: min and max (fewer). Final eval: the last evaluation; last three: their mean.")
     return make_table(header, cells, caption=caption)
 
 
 def improvement_table(found: Sequence[Improvement]) -> Table:
-    """``analysis.improvements``: P(X > Y) [95% CI] of both scores, and the paired t where paired."""
-    header = ["X over Y", "last eval step (X / Y)", "n (X / Y)"] + [f"P(X > Y), {s} [95% CI]" for s in SCORE_NAMES]
-    header.append("paired X - Y, last three: mean ± std (t, p)")
+    """``analysis.improvements``: P(X > Y) [interval] of both scores, and the paired t where paired."""
+    header = ["X over Y", "last eval step (X / Y)", "n (X / Y)", "[interval]"]
+    header += [f"P(X > Y), {s}" for s in SCORE_NAMES] + ["paired X - Y, last three: mean ± std (t, p)"]
     cells = []
     for c in found:
-        row = [c.label, " / ".join(_steps_span(s) for s in c.last_steps), f"{c.n[0]} / {c.n[1]}"]
-        row += [_interval(c.probability[s], digits=2) for s in SCORE_NAMES]
+        values = [c.probability[s] for s in SCORE_NAMES]
+        row = [c.label, " / ".join(_steps_span(s) for s in c.last_steps), f"{c.n[0]} / {c.n[1]}", _kind(values)]
+        row += [_interval(e, digits=2) for e in values]
         t = c.paired
         if t is None:
             row.append("–")
@@ -276,9 +287,8 @@ def improvement_table(found: Sequence[Improvement]) -> Table:
             row.append(f"{t.mean:+.1f} ± {t.std:.1f} (t = {t.t:.2f}, p = {t.p:.2f})" if np.isfinite(t.t)
                        else f"{t.mean:+.1f} ({t.n} seed{'s' if t.n > 1 else ''}, no t)")
         cells.append(row)
-    caption = ("P(X > Y): over all pairs of an X run and a Y run, the share where X scores higher (ties "
-               "half; Agarwal et al. 2021), [95% CI]: percentile bootstrap resampling X and Y each within itself. "
-               "Paired: seed by seed, scipy.stats.ttest_rel, n - 1 degrees of freedom.")
+    caption = (f"P(X > Y): the share of (X run, Y run) pairs where X scores higher, ties half; [{CI}] with "
+               f"{MIN_RUNS_FOR_CI} runs or more on each side, none with fewer. Paired: seed by seed.")
     return make_table(header, cells, caption=caption)
 
 

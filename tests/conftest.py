@@ -25,17 +25,28 @@ SMOKE_ENV = {"HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": None, "HW4_RESULTS": N
 
 
 @pytest.fixture(scope="session")
-def executed_notebooks(tmp_path_factory):
+def legend_log(tmp_path_factory):
+    """The file the notebook kernels' legend probe writes to (tests/legend_probe.py), and their environment."""
+    from tests.legend_probe import startup_dir
+
+    folder = tmp_path_factory.mktemp("ipython")
+    log = folder / "legends.jsonl"
+    return log, startup_dir(folder, log)
+
+
+@pytest.fixture(scope="session")
+def executed_notebooks(tmp_path_factory, legend_log):
     """Every notebook executed once, headless, with the smoke budget: (build dir, {name: (notebook, seconds)}).
 
-    Shared by the notebook tests and the report test, which reuses them with ``execute=False``."""
+    Shared by the notebook tests and the report test, which reuses them with ``execute=False``. Every
+    figure they draw has its legend recorded (``legend_log``)."""
     import time
 
     from hw4lib.report import NOTEBOOKS, execute_notebook
 
     out_dir = tmp_path_factory.mktemp("report-build")
     notebooks = {}
-    with environment(SMOKE_ENV):  # the kernels inherit the environment
+    with environment({**SMOKE_ENV, **legend_log[1]}):  # the kernels inherit the environment
         for name in NOTEBOOKS:
             start = time.perf_counter()
             nb = execute_notebook(ROOT / "notebooks" / name, out_dir / "executed" / name)

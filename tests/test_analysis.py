@@ -111,14 +111,15 @@ def test_performance_profile_is_monotone_one_below_zero_at_the_maximum() -> None
     assert np.isnan(analysis.performance_profile(scores[:1], taus)[1]).all()
 
 
-def test_plot_performance_profile_draws_each_group_with_its_band() -> None:
-    groups = {"A": np.array([1.0, 2.0, 3.0]), "B": np.array([2.0, 4.0, 6.0, 8.0]), "empty": np.array([])}
+def test_plot_performance_profile_draws_each_group_with_its_band_from_five_runs() -> None:
+    groups = {"A": np.array([1.0, 2.0, 3.0]), "B": np.array([2.0, 4.0, 6.0, 8.0, 9.0]), "empty": np.array([])}
     ax = plotting.plot_performance_profile(groups)
     lines = [line for line in ax.lines if not line.get_label().startswith("_")]
-    assert [line.get_label() for line in lines] == ["A: 3 runs", "B: 4 runs"]
+    assert [line.get_label() for line in lines] == ["A: 3 runs", "B: 5 runs"]
     taus, fraction = lines[1].get_data()
     assert np.allclose(fraction, analysis.performance_profile(groups["B"], taus)[0])
-    assert fraction[0] == 1.0 and fraction[-1] == 0.0 and len(ax.collections) == 2
+    assert fraction[0] == 1.0 and fraction[-1] == 0.0
+    assert [c.get_label() for c in ax.collections] == ["B: 95% bootstrap CI over runs"]  # none for three runs
     with pytest.raises(ValueError, match="no scores"):
         plotting.plot_performance_profile({"empty": []})
     plt.close("all")
@@ -149,9 +150,10 @@ def test_run_scores_and_interval_table_on_the_committed_runs() -> None:
     table = tables.interval_table(analysis.interval_estimates({"TD3": runs}, step=300_000))
     low, high = analysis.bootstrap_ci(final)
     cells = row(table, "TD3")
-    assert cells[2] == str(len(hand)) and cells[3] == f"{hand_iqm(final):.1f} [{low:.1f}, {high:.1f}]"
-    assert cells[4].startswith(f"{final.mean():.1f} [") and cells[5].startswith(f"{hand_iqm(last_three):.1f} [")
-    assert r"final eval: IQM [95\% CI]" in table.latex
+    assert cells[2] == str(len(hand)) and cells[3] == "95% CI"
+    assert cells[4] == f"{hand_iqm(final):.1f} [{low:.1f}, {high:.1f}]"
+    assert cells[5].startswith(f"{final.mean():.1f} [") and cells[6].startswith(f"{hand_iqm(last_three):.1f} [")
+    assert r"final eval: IQM" in table.latex
     ddpg = run_folders.load_runs(RESULTS / "ddpg")
     with pytest.raises(ValueError, match="same seeds"):
         analysis.improvements([("paired, wrong seeds", runs[:2], ddpg[1:3], True)], step=300_000)
@@ -172,17 +174,17 @@ def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(t
                         if reached(folder / seed, 300_000)}  # a run still short of 300k is left out
     for name in ("td3", "ddpg"):
         finals = np.array([final for final, _ in scores[name].values()])
-        assert row(new, name)[2] == str(len(finals)) and row(new, name)[3].startswith(f"{hand_iqm(finals):.1f} [")
+        assert row(new, name)[2] == str(len(finals)) and row(new, name)[4].startswith(f"{hand_iqm(finals):.1f} [")
     poi = np.mean([1.0 if a > b else 0.5 if a == b else 0.0
                    for a, _ in scores["td3"].values() for b, _ in scores["ddpg"].values()])
-    assert row(new, "td3 over ddpg")[3].startswith(f"{poi:.2f} [")
+    assert row(new, "td3 over ddpg")[4].startswith(f"{poi:.2f} [")
     # the arm against the reference runs of the same seeds, those of both that reached 300k (an evaluation there)
     paired = [seed for seed in scores["online"] if seed in scores["td3"]]
     d = np.array([scores["online"][s][1] - scores["td3"][s][1] for s in paired])
     t = d.mean() / (d.std(ddof=1) / np.sqrt(len(d)))
     online = row(new, "td3-online over td3")
-    assert online[2] == f"{len(d)} / {len(d)}" and online[5].startswith(f"{d.mean():+.1f} ± {d.std(ddof=1):.1f}")
-    assert f"(t = {t:.2f}, p = " in online[5]
+    assert online[2] == f"{len(d)} / {len(d)}" and online[6].startswith(f"{d.mean():+.1f} ± {d.std(ddof=1):.1f}")
+    assert f"(t = {t:.2f}, p = " in online[6]
     assert "td3-learning-starts-0" not in new  # it stopped at 100k
     assert out.rstrip().endswith(f"performance profile: {tmp_path / 'f_profile.png'}")
     assert (tmp_path / "f.png").stat().st_size > 0 and (tmp_path / "f_profile.png").stat().st_size > 0

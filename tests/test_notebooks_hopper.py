@@ -69,15 +69,17 @@ def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0, int
     assert len(videos) == 1 and "image/png" in videos[0]["data"], "the video output must carry a PNG filmstrip too"
     (listing,) = [latex for o in outs if r"\begin{Verbatim}" in (latex := o.get("data", {}).get("text/latex", ""))]
     assert "def td_target(self, batch: Batch)" in listing and "breakanywhere=false" in listing
-    # the answers (cells not tagged appendix): the runs, hyperparameters, the results per seed, the interval
-    # estimates (TD3 beside DDPG runs: and P(TD3 > DDPG)); the research log (tagged appendix): the critic bias,
+    # the answers (cells not tagged appendix): the config, the results per seed, the interval estimates (TD3
+    # beside DDPG runs: and P(TD3 > DDPG)); the appendix: the run listing, the full config, the critic bias,
     # (TD3) the spread of late evaluations and one table per ablation arm
     main, log = tables(outputs(nb, without="appendix")), tables(outputs(nb, "appendix"))
-    assert "run folder" in main[0] and r"\texttt{gamma} & $\gamma$" in main[1]
-    assert "best eval return, at step" in main[2]
-    assert [t for t in main if r"final eval: IQM [95\% CI]" in t]
+    assert r"\texttt{gamma} & $\gamma$" in main[0] and "meaning" not in main[0]
+    assert "best eval return, at step" in main[1]
+    assert [t for t in main if r"final eval: IQM" in t and r"[interval]" in t]
     assert len([t for t in main if "TD3 over DDPG" in t]) == (intervals == 2)
-    assert "critic estimate" in log[0] and not [t for t in main if "critic estimate" in t]
+    assert (algo == "td3") == any("online - target" in t for t in main)  # which actor explores
+    assert "run folder" in log[0] and [t for t in log if "meaning" in t]
+    assert [t for t in log if "critic estimate" in t] and not [t for t in main if "critic estimate" in t]
     assert (algo == "td3") == any("in the last 100,000 env steps of each run" in t for t in log)
     assert len([t for t in log if "Ablation " in t]) == ablations
     assert "seeds whose final evaluation is below half of their best" in text(nb, "appendix")

@@ -194,7 +194,7 @@ def test_results_table_numbers_are_the_csv_values(runs, run_root) -> None:
     assert lines[2].startswith("| 3 |") and lines[3].startswith("| 10 |")
     assert "not reached" in lines[2] and "not reached (0/2)" in lines[4] and lines[5].startswith("| ± std |")
     assert f"| {missed[0]['final_return']:.1f} |" in lines[2]  # one last-evaluation step: in the caption
-    assert "Every seed: last evaluation at step 400; 400 steps trained." in markdown
+    assert "All seeds: 400 steps, last evaluation at 400." in markdown
     first = tables.display_table(reached).splitlines()[2].split(" | ")[4]
     assert first.startswith("0.1k, ")  # steps to threshold: the first evaluation's, 100
 
@@ -334,7 +334,8 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
     assert found.others == []
     out = capsys.readouterr().out
     assert "loaded 2 run(s)" in out and "nothing is trained here" in out and "DDPG runs for the comparisons: 0" in out
-    (table,) = shown
+    assert not shown
+    table = notebook.run_listing(found.runs)
     assert "| seed3 | 3 | complete | 400/400 |" in str(table).replace(f"{run_root}/", "")
 
     # runs of another env are not used: the notebook trains instead, and says why (the training is stubbed)

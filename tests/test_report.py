@@ -55,11 +55,12 @@ def test_pdf_has_every_section_figures_and_statements(executed_notebooks, tmp_pa
         assert heading in text, heading
     assert "Ada Lovelace" in text and "Charles Babbage" in text and "More proofs." in text
     assert "TO FILL IN" in text  # the fields left empty are marked, not silently blank
-    # the answers in the handout's order, then the research log (page 1 is the title and the contents)
-    body = text.split("\f", 1)[1]
-    order = ["Problem 1(a)", "Numerical checks in brief", "2.1 Environment", "2.2 DDPG", "2.3 TD3", "3 Survey",
-             "Collaboration and use of language models", "Appendix: research log", "numerical checks in full",
-             "2.2 DDPG: research log", "2.3 TD3: research log"]
+    # the answers in the handout's order, then the appendix (after the contents, which end with its entry)
+    body = text[text.index("Appendix", text.index("Contents")) + len("Appendix"):]
+    order = ["Problem 1(a)", "Numerical checks in brief", "2.1 Environment", "How to read the numbers", "2.2 DDPG",
+             "2.3 TD3", "Which actor explores", "3 Survey", "Collaboration and use of language models", "Appendix",
+             "numerical checks in full", "2.2 DDPG: details", "Algorithm 1 in the code", "2.3 TD3: details",
+             "Algorithm 2 in the code"]
     at = [body.find(heading) for heading in order]
     assert -1 not in at and at == sorted(at), dict(zip(order, at))
     # no plumbing: no build timings or backends, no path of the checkout that built it

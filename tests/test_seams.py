@@ -106,7 +106,7 @@ def test_the_cli_summary_and_the_notebook_give_the_same_numbers_on_the_committed
     assert len(estimates) == 4 and len(improvements) == 3
     cli_rows = {line.split(" | ", 1)[1] for line in printed.splitlines() if line.startswith("| ")}
     assert set(estimates) <= cli_rows and set(improvements) <= cli_rows
-    assert "| td3 | 300,000 | 10 | 2012.6 [1306.7, 2770.3]" in printed  # the README's number
+    assert "| td3 | 300,000 | 10 | 95% CI | 2012.6 [1306.7, 2770.3]" in printed  # the README's number
 
 
 def test_summary_writes_nothing_into_the_results_it_reads(tmp_path):
