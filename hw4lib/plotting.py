@@ -73,11 +73,10 @@ def plot_training_returns(runs: Sequence[Run], ax: Axes | None = None, smooth: i
                     label=f"{name}: each seed" if k == 0 else "_nolegend_", gid=f"seed-{run.train_config.seed}")
     mean, count = mean_over_seeds([run.episodes["return"] for run in runs])
     episodes = np.arange(1, len(mean) + 1)
-    window = f", {smooth}-episode moving average" if smooth > 1 else ""
     fewer = np.flatnonzero(count < len(runs))  # past the episode count of the seed with the fewest episodes
     after = f" (fewer after episode {int(episodes[fewer[0]]) - 1:,})" if fewer.size and len(runs) > 1 else ""
     ax.plot(episodes, moving_average(mean, smooth), lw=2.2, color=color, gid="mean",
-            label=f"{name}: mean of {len(runs)} seeds{after}{window}")
+            label=f"{name}: mean of {len(runs)} seeds{after}")
     if after:
         ax.axvline(episodes[fewer[0]] - 1, color=color, ls=":", lw=1.0, gid="seed-count-change", label="_nolegend_")
     ax.set_xlabel("episode")
@@ -86,8 +85,9 @@ def plot_training_returns(runs: Sequence[Run], ax: Axes | None = None, smooth: i
     if not ax.get_title():
         ax.set_title(f"{name} on {env}: training episodes")
     ax.grid(alpha=0.3)
+    window = f", then a {smooth}-episode moving average" if smooth > 1 else ""
     ax.legend(fontsize="small", loc="upper left", title_fontsize="small",
-              title="episode i: mean over the seeds that reach it")
+              title=f"episode i: the mean over the seeds that reach it{window}")
     return ax
 
 
@@ -190,6 +190,9 @@ def compare_algorithms(groups: Mapping[str, Sequence[Run]], *, reference: bool =
     names = " vs ".join(groups)
     left.set_title(f"{names}: deterministic evaluation")
     right.set_title(f"{names}: training episodes")
+    handles, labels = left.get_legend_handles_labels()  # wider than one panel: under both
+    left.get_legend().remove()
+    fig.legend(handles, labels, loc="outside lower center", ncol=3, fontsize="small", frameon=False)
     return fig
 
 

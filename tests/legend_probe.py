@@ -12,9 +12,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def legends(figure) -> list[dict]:
-    """Per Axes with a legend: its title and the legend's labels, in order."""
-    return [{"title": ax.get_title(), "labels": [t.get_text() for t in legend.get_texts()]}
-            for ax in figure.axes if (legend := ax.get_legend()) is not None]
+    """Per legend (each Axes', then the figure's own): the title of what it belongs to and its labels."""
+    found = [(ax.get_title(), legend) for ax in figure.axes if (legend := ax.get_legend()) is not None]
+    found += [(figure.get_suptitle() or "figure", legend) for legend in figure.legends]
+    return [{"title": title, "labels": [t.get_text() for t in legend.get_texts()]} for title, legend in found]
 
 
 def wrap(draw, log: str | Path):

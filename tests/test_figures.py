@@ -78,7 +78,8 @@ def test_the_td3_papers_points_go_beside_td3_only(td3, ddpg):
     assert not any("paper" in label for label in _labels(ax))
     assert not [line for line in ax.lines if line.get_gid() == "td3-paper-reference"]
     fig = plotting.compare_algorithms({"DDPG": ddpg, "TD3": td3})
-    assert sum("TD3 paper" in label for label in _labels(fig.axes[0])) == 1
+    (legend,) = fig.legends  # the evaluation panel's, under both panels
+    assert sum("TD3 paper" in t.get_text() for t in legend.get_texts()) == 1
 
 
 def test_where_the_number_of_seeds_changes_the_curve_says_so(td3):

@@ -187,7 +187,7 @@ def test_a_peer_folder_reads_through_summary_and_the_analysis_like_any_group(cap
     config = json.loads((folder.path / runs.CONFIG).read_text())["peer"]
     assert config["library"] == "stable-baselines3" and config["version"] and config["differences"]
     assert config["arguments"]["policy_kwargs"] == {"net_arch": [400, 300]} and config["arguments"]["tau"] == 0.005
-    (estimate,) = analysis.interval_estimates({"sb3-td3": peer})
+    (estimate,) = analysis.interval_estimates({"sb3-td3": peer}, step=300_000)  # runs still going: left out
     assert estimate.n == len(_peer_folders())
     assert cli.main(["summary", "results", "--versus", "td3-online:sb3-td3", "--figure", "build/test-peer.png"]) == 0
     out = capsys.readouterr().out
