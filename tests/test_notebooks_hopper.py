@@ -106,8 +106,8 @@ def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(smoke, al
     assert f"training {algo.upper()}: 1 seed(s) x {SMOKE_STEPS:,} steps" in out
     # the run folder relative to the project
     assert f"| build/notebook-runs/{algo}/seed0 | 0 | complete | {SMOKE_STEPS}/{SMOKE_STEPS} |" in markdown(nb)
-    if algo == "td3":  # both smoke runs exist: the comparison figure is drawn
-        assert "DDPG: 1 seed(s), final evaluation return" in out
+    if algo == "td3":  # both smoke runs exist: DDPG's is drawn and compared beside TD3's
+        assert "DDPG runs for the comparisons: 1 in build/notebook-runs/ddpg" in out
 
 
 @pytest.mark.slow
