@@ -165,8 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--versus", nargs="+", default=None, metavar="X:Y",
                    help="the groups to compare as P(X > Y) (default: every pair of the groups that are not arms)")
     p.add_argument("--groups", nargs="+", default=None, metavar="NAME",
-                   help="only these groups (folder names: td3, ddpg, td3-online, sb3-td3, ...), in this order; the "
-                        "figures draw every one of them, arms too (default: every group; the figures leave arms out)")
+                   help="only these groups (folder names: td3, ddpg, td3-online, sb3-td3, ...); the figures draw "
+                        "every one of them, arms too (default: every group; the figures leave arms out)")
 
     p = sub.add_parser("report", help="build the submission: the PDF and the single .py",
                        description="Execute every notebook headless, join them in handout order behind a title "
