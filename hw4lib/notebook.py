@@ -118,8 +118,6 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     """The runs of ``algo`` on ``env_id`` from ``HW4_RESULTS`` (default ``results/``); with none, or with
     ``HW4_TRAIN_STEPS`` set, ``HW4_TRAIN_SEEDS`` seeds (default 1) of the shipped defaults trained here for
     ``HW4_TRAIN_STEPS`` (default 20,000) steps. ``run_listing`` shows which runs it found."""
-    from IPython.display import display
-
     from . import sweep, training
     from .config import TrainConfig
     from .runs import load_run, load_runs
@@ -211,9 +209,8 @@ def reported_config(algo: str, results: Path) -> Any:
 def hyperparameters(runs: list, meanings: bool = True):
     """The first run's config with the handout's symbols (``tables.hyperparameter_table``), with a note
     when the runs do not share one config."""
-    from .tables import hyperparameter_table
-
     from .config import differences
+    from .tables import hyperparameter_table
 
     first = runs[0]
     differ = sorted({name for run in runs[1:] for name in {**differences(first.agent_config, run.agent_config),
@@ -221,7 +218,7 @@ def hyperparameters(runs: list, meanings: bool = True):
                                                                           replace(run.train_config, seed=0))}})
     if differ:
         print(f"the {len(runs)} runs differ in {', '.join(differ)}; the table shows {first.run_dir.name}'s")
-    return hyperparameter_table(runs[0], meanings=meanings)
+    return hyperparameter_table(first, meanings=meanings)
 
 
 def spread(values: np.ndarray) -> str:
@@ -235,13 +232,17 @@ def spread(values: np.ndarray) -> str:
     return f"{e.point:.1f} ± {values.std(ddof=1):.1f} ({e.kind} of the mean [{e.low:.1f}, {e.high:.1f}])"
 
 
+def bracket(e: Any, digits: int = 1) -> str:
+    """' [95% CI 1306.7, 2770.3]' or ' [range ...]' of an ``analysis.Estimate``; '' when it has no interval."""
+    return f" [{e.kind} {e.low:.{digits}f}, {e.high:.{digits}f}]" if e.kind else ""
+
+
 def interval_text(values: np.ndarray, statistic_name: str = "IQM") -> str:
     """'IQM 2012.6 [95% CI 1306.7, 2770.3] over 10 seeds' (the range under five seeds)."""
     from .analysis import estimate, iqm
 
     e = estimate(values, iqm if statistic_name == "IQM" else np.mean)
-    bounds = f" [{e.kind} {e.low:.1f}, {e.high:.1f}]" if e.kind else ""
-    return f"{statistic_name} {e.point:.1f}{bounds} over {len(values)} seed(s)"
+    return f"{statistic_name} {e.point:.1f}{bracket(e)} over {len(values)} seed(s)"
 
 
 def collapse(runs: list, rows: list[dict]) -> None:

@@ -4,8 +4,6 @@ runs or more stand behind it (the range over the runs below that), captions of a
 
 from __future__ import annotations
 
-import dataclasses
-
 import matplotlib
 
 matplotlib.use("Agg")  # a test process, not a notebook: no display
@@ -136,7 +134,7 @@ def test_the_notebook_sentences_name_the_interval_they_give():
 def test_every_table_caption_is_at_most_two_lines(td3, ddpg):
     cut = [up_to(r, 300_000) for r in td3]
     s = analysis.summary({"TD3": cut, "DDPG": ddpg}, versus=[("TD3", "DDPG")], step=300_000)
-    arm = analysis.ablation("arm", [dataclasses.replace(r) for r in cut[:3]], cut[:3])
+    arm = analysis.ablation("arm", cut[:3], cut[:3])
     found = [*tables.summary_tables(s), tables.display_table(analysis.results_table(cut)),
              tables.hyperparameter_table(td3[0], meanings=False), tables.hyperparameter_table(td3[0]),
              tables.ablation_table(arm), tables.spread_table(analysis.evaluation_spread(cut), 10, 100_000),

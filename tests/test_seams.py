@@ -184,7 +184,7 @@ def test_a_peer_folder_reads_through_summary_and_the_analysis_like_any_group(cap
     groups, _ = analysis.load_groups(notebook.ROOT / "results")
     peer = groups["sb3-td3"]
     folder = RunFolder(_peer_folders()[0])
-    config = json.loads((folder.path / runs.CONFIG).read_text())["peer"]
+    config = folder.section("peer")  # as notebook 03 reads it
     assert config["library"] == "stable-baselines3" and config["version"] and config["differences"]
     assert config["arguments"]["policy_kwargs"] == {"net_arch": [400, 300]} and config["arguments"]["tau"] == 0.005
     (estimate,) = analysis.interval_estimates({"sb3-td3": peer}, step=300_000)  # runs still going: left out
