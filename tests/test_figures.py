@@ -91,6 +91,15 @@ def test_where_the_number_of_seeds_changes_the_curve_says_so(td3):
     assert "TD3: 95% bootstrap CI over seeds" in _labels(ax)
 
 
+def test_one_seed_is_one_seed_in_every_label(td3):
+    ax = plotting.plot_evaluations(td3[:1], label="TD3", reference=False)
+    assert _labels(ax) == ["TD3: mean of 1 seed"]  # and no band: one seed has no spread
+    ax = plotting.plot_training_returns(td3[:1], label="TD3")
+    assert "TD3: mean of 1 seed" in _labels(ax)
+    ax = plotting.plot_performance_profile({"TD3": analysis.run_scores(td3[:1])[0]})
+    assert "TD3: 1 run" in _labels(ax)
+
+
 # ---- intervals: "95% CI" only with five runs or more ---------------------------------
 def test_interval_table_says_range_under_five_runs_and_95_ci_from_five(td3):
     three, five = [up_to(r, 300_000) for r in td3[:3]], [up_to(r, 300_000) for r in td3[:5]]

@@ -1,0 +1,122 @@
+"""Our online-actor TD3 and Stable-Baselines3's TD3 trained side by side: one seed each, at the same time.
+
+Starts two processes at once, one torch thread each: ``python -m hw4lib train`` with TD3's defaults (the
+settings of ``results/ablations/td3-online``) and ``benchmarks/peer_sb3_td3.py`` (the same settings in
+SB3), each into a scratch folder, and waits for both. Their env steps/s come from the ``wall_time`` of
+each folder's ``evaluations.csv``: over the whole run, and over the part where both were training (from
+the end of the 10,000 warm-up steps to the moment the first one finished), which is the ratio to quote:
+the same machine, the same load, the same time.
+
+Prints a table and writes benchmarks/results/peer_speed.json. Needs ``requirements-bench.txt`` (SB3).
+
+    .venv/bin/python benchmarks/peer_speed.py --seed 4 --total-steps 100000
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from hw4lib.runs import machine_record  # noqa: E402
+
+WARMUP = 10_000  # uniform-random steps before the first update, in both (learning_starts)
+
+
+def _rows(run_dir: Path) -> list[dict]:
+    with open(run_dir / "evaluations.csv", newline="") as f:
+        return [{"step": int(r["step"]), "wall_time": float(r["wall_time"])}
+                for r in csv.DictReader(f)]
+
+
+def _rate(rows: list[dict], first: int, until: float = float("inf")) -> tuple[float, int]:
+    """Env steps/s from the evaluation at step ``first`` to the last one at or before ``until`` s."""
+    start = next(r for r in rows if r["step"] == first)
+    end = [r for r in rows if r["wall_time"] <= until][-1]
+    return (end["step"] - start["step"]) / (end["wall_time"] - start["wall_time"]), end["step"]
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--seed", type=int, default=4, help="the seed of both runs")
+    parser.add_argument("--total-steps", type=int, default=300_000, help="env steps of each run")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "peer_speed.json",
+                        help="where the JSON record goes")
+    args = parser.parse_args(argv)
+    if args.total_steps <= WARMUP:
+        parser.error(f"--total-steps must exceed the {WARMUP:,} warm-up steps (the rates are taken after them)")
+    scratch = Path(tempfile.mkdtemp(prefix="peer-speed-"))
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    commands = {
+        "ours": [sys.executable, "-m", "hw4lib", "train", "--algo", "td3", "--seed", str(args.seed),
+                 "--total-steps", str(args.total_steps), "--torch-threads", "1", "--no-progress",
+                 "--run-dir", str(scratch / "ours")],
+        "sb3": [sys.executable, str(ROOT / "benchmarks" / "peer_sb3_td3.py"), "--seeds", str(args.seed),
+                "--total-steps", str(args.total_steps), "--out", str(scratch / "sb3")],
+    }
+    load_before = os.getloadavg()
+    began = time.time()
+    procs = {name: subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+             for name, cmd in commands.items()}
+    print(f"training both at once into {scratch} ({args.total_steps:,} steps each)", flush=True)
+    ended = {}
+    try:
+        while len(ended) < len(procs):
+            for name, proc in procs.items():
+                if name not in ended and proc.poll() is not None:
+                    ended[name] = time.time() - began
+                    if proc.returncode:
+                        raise SystemExit(f"{name} failed ({proc.returncode}): {proc.stderr.read().decode()[-2000:]}")
+                    print(f"{name} done after {ended[name]:.0f} s", flush=True)
+            time.sleep(2)
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+    folders = {"ours": scratch / "ours", "sb3": scratch / "sb3" / f"seed{args.seed}"}
+    rows = {name: _rows(folder) for name, folder in folders.items()}
+    both_until = min(ended.values())  # seconds since launch while both were training
+    result = {}
+    for name in folders:
+        whole = args.total_steps / rows[name][-1]["wall_time"]
+        # a run's wall_time counts from its own start, after its imports: shift the launch clock to it
+        started = ended[name] - rows[name][-1]["wall_time"]
+        together, reached = _rate(rows[name], WARMUP, both_until - started)
+        if reached <= WARMUP:
+            raise SystemExit(f"{name} reached no evaluation past {WARMUP:,} steps while both trained: "
+                             f"use more --total-steps")
+        result[name] = {"steps_per_second_whole_run": round(whole, 2),
+                        "steps_per_second_side_by_side": round(together, 2),
+                        "side_by_side_steps": [WARMUP, reached]}
+    ratio = result["ours"]["steps_per_second_side_by_side"] / result["sb3"]["steps_per_second_side_by_side"]
+    record = {"date": time.strftime("%Y-%m-%d", time.gmtime(began)),
+              "git_commit": subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
+                                           text=True).stdout.strip(),
+              "machine": {**machine_record(torch_threads=1), "load_average_before": load_before,
+                          "load_average_after": os.getloadavg()},
+              "seed": args.seed, "total_steps": args.total_steps, "runs": result,
+              "ratio_ours_over_sb3_side_by_side": round(ratio, 3)}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(record, indent=2) + "\n")
+    print(f"\n{record['machine']['cpu']}, {record['date']}, commit {record['git_commit'][:7]}, seed {args.seed}\n")
+    print("| run | env steps/s, whole run | env steps/s, both training | steps of that stretch |")
+    print("|---|---|---|---|")
+    for name, r in result.items():
+        lo, hi = r["side_by_side_steps"]
+        print(f"| {name} | {r['steps_per_second_whole_run']:.1f} | {r['steps_per_second_side_by_side']:.1f} | "
+              f"{lo:,}-{hi:,} |")
+    print(f"\nours / SB3, side by side: {ratio:.2f}  (written to {args.out})")
+
+
+if __name__ == "__main__":
+    main()
