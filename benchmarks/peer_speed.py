@@ -15,7 +15,6 @@ Prints a table and writes benchmarks/results/peer_speed.json. Needs ``requiremen
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import subprocess
@@ -24,25 +23,23 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hw4lib.runs import machine_record  # noqa: E402
+from hw4lib.runs import load_run, machine_record  # noqa: E402
 
 WARMUP = 10_000  # uniform-random steps before the first update, in both (learning_starts)
 
 
-def _rows(run_dir: Path) -> list[dict]:
-    with open(run_dir / "evaluations.csv", newline="") as f:
-        return [{"step": int(r["step"]), "wall_time": float(r["wall_time"])}
-                for r in csv.DictReader(f)]
-
-
-def _rate(rows: list[dict], first: int, until: float = float("inf")) -> tuple[float, int]:
+def _rate(evaluations: dict, first: int, until: float) -> tuple[float, int]:
     """Env steps/s from the evaluation at step ``first`` to the last one at or before ``until`` s."""
-    start = next(r for r in rows if r["step"] == first)
-    end = [r for r in rows if r["wall_time"] <= until][-1]
-    return (end["step"] - start["step"]) / (end["wall_time"] - start["wall_time"]), end["step"]
+    steps, wall = evaluations["step"], evaluations["wall_time"]
+    start, end = int(np.flatnonzero(steps == first)[0]), int(np.flatnonzero(wall <= until)[-1])
+    if end <= start:
+        raise SystemExit(f"no evaluation past {first:,} steps while both trained: use more --total-steps")
+    return float((steps[end] - steps[start]) / (wall[end] - wall[start])), int(steps[end])
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -84,24 +81,21 @@ def main(argv: list[str] | None = None) -> None:
             if proc.poll() is None:
                 proc.kill()
     folders = {"ours": scratch / "ours", "sb3": scratch / "sb3" / f"seed{args.seed}"}
-    rows = {name: _rows(folder) for name, folder in folders.items()}
+    trained = {name: load_run(folder) for name, folder in folders.items()}
     both_until = min(ended.values())  # seconds since launch while both were training
     result = {}
-    for name in folders:
-        whole = args.total_steps / rows[name][-1]["wall_time"]
+    for name in trained:
+        evaluations = trained[name].evaluations
+        whole = args.total_steps / evaluations["wall_time"][-1]
         # a run's wall_time counts from its own start, after its imports: shift the launch clock to it
-        started = ended[name] - rows[name][-1]["wall_time"]
-        together, reached = _rate(rows[name], WARMUP, both_until - started)
-        if reached <= WARMUP:
-            raise SystemExit(f"{name} reached no evaluation past {WARMUP:,} steps while both trained: "
-                             f"use more --total-steps")
+        started = ended[name] - evaluations["wall_time"][-1]
+        together, reached = _rate(evaluations, WARMUP, both_until - started)
         result[name] = {"steps_per_second_whole_run": round(whole, 2),
                         "steps_per_second_side_by_side": round(together, 2),
                         "side_by_side_steps": [WARMUP, reached]}
     ratio = result["ours"]["steps_per_second_side_by_side"] / result["sb3"]["steps_per_second_side_by_side"]
     record = {"date": time.strftime("%Y-%m-%d", time.gmtime(began)),
-              "git_commit": subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
-                                           text=True).stdout.strip(),
+              "git_commit": trained["ours"].metadata["git_commit"],  # as the runs recorded it
               "machine": {**machine_record(torch_threads=1), "load_average_before": load_before,
                           "load_average_after": os.getloadavg()},
               "seed": args.seed, "total_steps": args.total_steps, "runs": result,
