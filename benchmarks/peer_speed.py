@@ -10,6 +10,11 @@ the same machine, the same load, the same time.
 Prints a table and writes benchmarks/results/peer_speed.json. Needs ``requirements-bench.txt`` (SB3).
 
     .venv/bin/python benchmarks/peer_speed.py --seed 4 --total-steps 100000
+    .venv/bin/python benchmarks/peer_speed.py --seed 8 --peer-out results/peers/sb3-td3   # a whole run
+
+With ``--peer-out results/peers/sb3-td3`` SB3's run is that seed's run of the peer grid (the same script
+and arguments as ``peer_sb3_td3.py --seeds S``; only what trains beside it differs), so one whole-run
+pair costs no run of its own; ours stays in the scratch folder (its seed is in the results already).
 """
 
 from __future__ import annotations
@@ -49,17 +54,24 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--total-steps", type=int, default=300_000, help="env steps of each run")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "peer_speed.json",
                         help="where the JSON record goes")
+    parser.add_argument("--peer-out", type=Path, default=None,
+                        help="where SB3's run folder goes (seed<S> under it), e.g. results/peers/sb3-td3 "
+                             "(default: the scratch folder)")
     args = parser.parse_args(argv)
     if args.total_steps <= WARMUP:
         parser.error(f"--total-steps must exceed the {WARMUP:,} warm-up steps (the rates are taken after them)")
+    if args.peer_out is not None and (args.peer_out / f"seed{args.seed}").exists() \
+            and any((args.peer_out / f"seed{args.seed}").iterdir()):
+        parser.error(f"{args.peer_out / f'seed{args.seed}'} is not empty: choose another seed or --peer-out")
     scratch = Path(tempfile.mkdtemp(prefix="peer-speed-"))
+    peer_out = args.peer_out.resolve() if args.peer_out is not None else scratch / "sb3"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     commands = {
         "ours": [sys.executable, "-m", "hw4lib", "train", "--algo", "td3", "--seed", str(args.seed),
                  "--total-steps", str(args.total_steps), "--torch-threads", "1", "--no-progress",
                  "--run-dir", str(scratch / "ours")],
         "sb3": [sys.executable, str(ROOT / "benchmarks" / "peer_sb3_td3.py"), "--seeds", str(args.seed),
-                "--total-steps", str(args.total_steps), "--out", str(scratch / "sb3")],
+                "--total-steps", str(args.total_steps), "--out", str(peer_out)],
     }
     load_before = os.getloadavg()
     began = time.time()
@@ -80,7 +92,7 @@ def main(argv: list[str] | None = None) -> None:
         for proc in procs.values():
             if proc.poll() is None:
                 proc.kill()
-    folders = {"ours": scratch / "ours", "sb3": scratch / "sb3" / f"seed{args.seed}"}
+    folders = {"ours": scratch / "ours", "sb3": peer_out / f"seed{args.seed}"}
     trained = {name: load_run(folder) for name, folder in folders.items()}
     both_until = min(ended.values())  # seconds since launch while both were training
     result = {}

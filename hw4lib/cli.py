@@ -215,7 +215,7 @@ def _summary(args: argparse.Namespace) -> None:
     result = analysis.summary(groups, pairs, versus, step=args.at_step)
     at = "" if args.at_step is None else f", at step {args.at_step:,}"
     for name, runs in groups.items():
-        print(f"### {name} ({len(runs)} seed{'s' if len(runs) > 1 else ''}{at})\n")
+        print(f"### {name} ({tables.count(len(runs), 'seed')}{at})\n")
         shown = runs if args.at_step is None else [up_to(run, args.at_step) for run in runs]
         print(f"{tables.display_table(analysis.results_table(shown, threshold=args.threshold))}\n")
     for ablation in result.ablations:

@@ -27,6 +27,7 @@ from matplotlib.ticker import FuncFormatter
 from .analysis import MIN_RUNS_FOR_CI, Ablation, _require, evaluation_summary, mean_over_seeds, moving_average, \
     performance_profile
 from .runs import Run
+from .tables import count
 
 TD3_PAPER_HOPPER: tuple[tuple[int, float, float | None], ...] = (
     (100_000, 659.0, 752.0),
@@ -71,12 +72,12 @@ def plot_training_returns(runs: Sequence[Run], ax: Axes | None = None, smooth: i
         for k, run in enumerate(runs):
             ax.plot(run.episodes["episode"], run.episodes["return"], lw=0.6, alpha=0.35, color=color,
                     label=f"{name}: each seed" if k == 0 else "_nolegend_", gid=f"seed-{run.train_config.seed}")
-    mean, count = mean_over_seeds([run.episodes["return"] for run in runs])
+    mean, reached = mean_over_seeds([run.episodes["return"] for run in runs])
     episodes = np.arange(1, len(mean) + 1)
-    fewer = np.flatnonzero(count < len(runs))  # past the episode count of the seed with the fewest episodes
+    fewer = np.flatnonzero(reached < len(runs))  # past the episode count of the seed with the fewest episodes
     after = f" (fewer after episode {int(episodes[fewer[0]]) - 1:,})" if fewer.size and len(runs) > 1 else ""
     ax.plot(episodes, moving_average(mean, smooth), lw=2.2, color=color, gid="mean",
-            label=f"{name}: mean of {_count(len(runs), 'seed')}{after}")
+            label=f"{name}: mean of {count(len(runs), 'seed')}{after}")
     if after:
         ax.axvline(episodes[fewer[0]] - 1, color=color, ls=":", lw=1.0, gid="seed-count-change", label="_nolegend_")
     ax.set_xlabel("episode")
@@ -118,10 +119,6 @@ def _steps_label(x: float, _pos: int | None = None) -> str:
     return f"{x / 1e3:g}k" if abs(x) >= 1000 else f"{x:g}"
 
 
-def _count(n: int, noun: str) -> str:
-    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
-
-
 def _seed_counts(steps: np.ndarray, seeds: np.ndarray) -> list[tuple[float, int]]:
     """(first step, seeds) of each stretch of the curve with one number of seeds."""
     return [(float(steps[i]), int(seeds[i])) for i in range(len(seeds)) if i == 0 or seeds[i] != seeds[i - 1]]
@@ -158,8 +155,8 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
     name = label or _algo_name(runs)
     episodes = runs[0].train_config.eval_episodes
     counts = _seed_counts(summary["step"], summary["seeds"])
-    seeds = _count(len(runs), "seed") if len(counts) <= 1 else ", ".join(
-        f"{n} from {_steps_label(step)}" if i else _count(n, "seed") for i, (step, n) in enumerate(counts))
+    seeds = count(len(runs), "seed") if len(counts) <= 1 else ", ".join(
+        f"{n} from {_steps_label(step)}" if i else count(n, "seed") for i, (step, n) in enumerate(counts))
     ax.plot(summary["step"], summary["mean"], color=color, lw=2.0, marker="o" if len(summary["step"]) < 3 else None,
             gid=_EVAL_MEAN_GID, label=f"{name}: mean of {seeds}")
     if (summary["seeds"] > 1).any():  # one seed has no spread to band
@@ -218,7 +215,7 @@ def plot_performance_profile(groups: Mapping[str, Sequence[float] | np.ndarray],
         taus = np.linspace(min(0.0, every.min()) - margin, every.max() + margin, 500)
     for i, (name, s) in enumerate(values.items()):
         fraction, low, high = performance_profile(s, taus)
-        ax.plot(taus, fraction, color=f"C{i}", lw=2.0, drawstyle="steps-post", label=f"{name}: {_count(len(s), 'run')}")
+        ax.plot(taus, fraction, color=f"C{i}", lw=2.0, drawstyle="steps-post", label=f"{name}: {count(len(s), 'run')}")
         if len(s) >= MIN_RUNS_FOR_CI:  # below that, no band: each run is a step of the curve
             ax.fill_between(taus, low, high, color=f"C{i}", alpha=0.2, lw=0, step="post",
                             label=f"{name}: 95% bootstrap CI over runs")

@@ -126,6 +126,11 @@ def make_table(header: Sequence[Any], rows: Sequence[Sequence[Any]], *, caption:
     return Table(markdown, "\n".join(line for line in body if line))
 
 
+def count(n: int, noun: str) -> str:
+    """"1 seed", "3 seeds": a number with its noun."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def _seconds(value: float) -> str:
     return f"{value:.0f} s" if value < 120 else f"{value / 60:.1f} min" if value < 7200 else f"{value / 3600:.2f} h"
 
@@ -285,7 +290,7 @@ def improvement_table(found: Sequence[Improvement]) -> Table:
             row.append("–")
         else:
             row.append(f"{t.mean:+.1f} ± {t.std:.1f} (t = {t.t:.2f}, p = {t.p:.2f})" if np.isfinite(t.t)
-                       else f"{t.mean:+.1f} ({t.n} seed{'s' if t.n > 1 else ''}, no t)")
+                       else f"{t.mean:+.1f} ({count(t.n, 'seed')}, no t)")
         cells.append(row)
     caption = (f"P(X > Y): the share of (X run, Y run) pairs where X scores higher, ties half; [{CI}] with "
                f"{MIN_RUNS_FOR_CI} runs or more on each side, none with fewer. Paired: seed by seed.")
