@@ -149,6 +149,14 @@ def train_seed(seed: int, total_steps: int, out: Path, eval_every: int, eval_epi
     return folder.path
 
 
+def refuse_used_folders(parser: argparse.ArgumentParser, out: Path, seeds: list[int]) -> None:
+    """Exit with one line before anything starts if a seed's folder holds files: never mixed or overwritten."""
+    for seed in seeds:
+        folder = out / f"seed{seed}"
+        if folder.exists() and any(folder.iterdir()):
+            parser.error(f"{folder} is not empty; move it away first (a peer run is one stretch from step 0)")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -158,10 +166,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "peers" / "sb3-td3")
     args = parser.parse_args(argv)
-    for seed in args.seeds:  # refuse before anything starts: a folder is never mixed or overwritten
-        folder = args.out / f"seed{seed}"
-        if folder.exists() and any(folder.iterdir()):
-            parser.error(f"{folder} is not empty; move it away first (a peer run is one stretch from step 0)")
+    refuse_used_folders(parser, args.out, args.seeds)
     jobs = [(s, args.total_steps, args.out, args.eval_every, args.eval_episodes) for s in args.seeds]
     with multiprocessing.get_context("spawn").Pool(len(jobs)) as pool:
         for run_dir in pool.starmap(train_seed, jobs):

@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hw4lib.runs import load_run, machine_record  # noqa: E402
+from peer_sb3_td3 import refuse_used_folders  # noqa: E402  (this folder is on sys.path: the script's own)
 
 WARMUP = 10_000  # uniform-random steps before the first update, in both (learning_starts)
 
@@ -55,14 +56,13 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "peer_speed.json",
                         help="where the JSON record goes")
     parser.add_argument("--peer-out", type=Path, default=None,
-                        help="where SB3's run folder goes (seed<S> under it), e.g. results/peers/sb3-td3 "
-                             "(default: the scratch folder)")
+                        help="where SB3's run folder goes (seed<S> under it), e.g. results/peers/sb3-td3; "
+                             "left out, the scratch folder")
     args = parser.parse_args(argv)
     if args.total_steps <= WARMUP:
         parser.error(f"--total-steps must exceed the {WARMUP:,} warm-up steps (the rates are taken after them)")
-    if args.peer_out is not None and (args.peer_out / f"seed{args.seed}").exists() \
-            and any((args.peer_out / f"seed{args.seed}").iterdir()):
-        parser.error(f"{args.peer_out / f'seed{args.seed}'} is not empty: choose another seed or --peer-out")
+    if args.peer_out is not None:  # before ours starts, not after SB3's script refuses the same folder
+        refuse_used_folders(parser, args.peer_out, [args.seed])
     scratch = Path(tempfile.mkdtemp(prefix="peer-speed-"))
     peer_out = args.peer_out.resolve() if args.peer_out is not None else scratch / "sb3"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
