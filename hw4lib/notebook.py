@@ -121,6 +121,7 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     from . import sweep, training
     from .config import TrainConfig
     from .runs import load_run, load_runs
+    from .tables import count
 
     results = Path(os.environ.get("HW4_RESULTS", ROOT / "results"))
     here = ROOT / "build" / "notebook-runs"
@@ -130,7 +131,7 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     runs = [run for run in found if run.train_config.env_id == env_id]
     source = results if runs else here
     if runs:
-        print(f"loaded {len(runs)} run(s) from {shown_path(results / algo)} ({env_id}; nothing is trained here)")
+        print(f"loaded {count(len(runs), 'run')} from {shown_path(results / algo)} ({env_id}; nothing is trained here)")
     else:
         if found:
             print(f"the runs in {shown_path(results / algo)} are of {found[0].train_config.env_id}, not {env_id}")
@@ -142,7 +143,7 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
         every = min(TrainConfig().eval_every, max(1, steps // 4))  # a short budget still gets a few evaluations
         train_config = TrainConfig(env_id=env_id, total_steps=steps, eval_every=every)
         agent_config = reported_config(algo, results)
-        print(f"training {algo.upper()}: {n_seeds} seed(s) x {steps:,} steps of {env_id}, "
+        print(f"training {algo.upper()}: {count(n_seeds, 'seed')} x {steps:,} steps of {env_id}, "
               f"evaluation every {every:,} steps, into {shown_path(here / algo)}")
         if n_seeds == 1:  # in this process: no cluster to start for one run
             folders = [sweep.seed_dir(here / algo, 0)]
@@ -163,26 +164,28 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
 def run_listing(runs: list):
     """The run folders as a table: seed, status, steps trained, episodes and evaluations."""
     from .runs import trained_so_far
-    from .tables import make_table
+    from .tables import count, make_table
 
     listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.metadata.get("status", "?"),
                 f"{trained_so_far(run)[0]:,}/{run.train_config.total_steps:,}", f"{len(run.episodes['episode'])}",
                 f"{len(run.evaluations['step'])}"] for run in runs]
     running = [run for run in runs if run.metadata.get("status") != "complete"]
     return make_table(["run folder", "seed", "status", "env steps", "training episodes", "evaluations"], listing,
-                      caption="" if not running else f"{len(running)} of {len(runs)} run(s) are not complete: the "
+                      caption="" if not running else f"{len(running)} of {count(len(runs), 'run')} "
+                      f"{'is' if len(running) == 1 else 'are'} not complete: the "
                       "figures and tables show them as far as they got.")
 
 
 def what_was_run(runs: list, name: str) -> str:
     """One sentence: how many seeds, how many steps, from which folder."""
     from .runs import trained_so_far
+    from .tables import count
 
     ends = sorted({trained_so_far(run)[0] for run in runs})
     steps = f"{ends[0]:,}" if len(ends) == 1 else f"{ends[0]:,} to {ends[-1]:,}"
     seeds = sorted(run.train_config.seed for run in runs)
     span = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
-    return (f"{name}: {len(runs)} run(s) ({span}) of {steps} env steps on {runs[0].train_config.env_id}, from "
+    return (f"{name}: {count(len(runs), 'run')} ({span}) of {steps} env steps on {runs[0].train_config.env_id}, from "
             f"`{shown_path(Path(runs[0].run_dir).parent)}`, with the config below.")
 
 
@@ -240,9 +243,10 @@ def bracket(e: Any, digits: int = 1) -> str:
 def interval_text(values: np.ndarray, statistic_name: str = "IQM") -> str:
     """'IQM 2012.6 [95% CI 1306.7, 2770.3] over 10 seeds' (the range under five seeds)."""
     from .analysis import estimate, iqm
+    from .tables import count
 
     e = estimate(values, iqm if statistic_name == "IQM" else np.mean)
-    return f"{statistic_name} {e.point:.1f}{bracket(e)} over {len(values)} seed(s)"
+    return f"{statistic_name} {e.point:.1f}{bracket(e)} over {count(len(values), 'seed')}"
 
 
 def collapse(runs: list, rows: list[dict]) -> None:

@@ -133,7 +133,7 @@ def test_the_evaluation_band_under_five_seeds_is_their_range(td3):
 
 
 def test_the_notebook_sentences_name_the_interval_they_give():
-    assert "[range 1.0, 3.0]" in notebook.interval_text(np.array([1.0, 2.0, 3.0]))
+    assert notebook.interval_text(np.array([1.0, 2.0, 3.0])).endswith("[range 1.0, 3.0] over 3 seeds")
     assert "[95% CI " in notebook.interval_text(np.arange(10.0))
     assert "range of the mean" in notebook.spread(np.array([1.0, 2.0, 3.0]))
     assert "95% CI of the mean" in notebook.spread(np.arange(10.0))

@@ -66,7 +66,7 @@ def test_td3_notebook_on_lunar_lander_trains_there_and_skips_the_video():
     outs = outputs(nb)
     assert not [o for o in outs if o["output_type"] == "error"]
     out = text(nb)
-    assert f"training TD3: 1 seed(s) x 600 steps of {ENV_ID}" in out
+    assert f"training TD3: 1 seed x 600 steps of {ENV_ID}" in out
     assert f"| build/notebook-runs/{ENV_ID}/td3/seed0 | 0 | complete | 600/600 |" in markdown(nb)
     shown = text(nb, without="build-log")  # what the PDF shows; the build log says it again
     assert shown.count("no video") == 1 and f"no video: {ENV_ID} is not a MuJoCo env" in shown

@@ -103,7 +103,7 @@ def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(smoke, al
     nb, _ = smoke[algo]
     check_executed(nb, algo, intervals=2 if algo == "td3" else 1)  # TD3: DDPG's smoke run exists, so P(X > Y)
     out = text(nb)
-    assert f"training {algo.upper()}: 1 seed(s) x {SMOKE_STEPS:,} steps" in out
+    assert f"training {algo.upper()}: 1 seed x {SMOKE_STEPS:,} steps" in out
     # the run folder relative to the project
     assert f"| build/notebook-runs/{algo}/seed0 | 0 | complete | {SMOKE_STEPS}/{SMOKE_STEPS} |" in markdown(nb)
     if algo == "td3":  # both smoke runs exist: DDPG's is drawn and compared beside TD3's
@@ -132,7 +132,7 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
     out = text(nb)
     (table,) = [o["data"]["text/plain"] for o in outputs(nb) if "Ablation td3-online" in o.get("data", {}).get(
         "text/plain", "")]
-    assert f"loaded 1 run(s) from {results / 'td3'}" in out
+    assert f"loaded 1 run from {results / 'td3'}" in out
     assert "training TD3" not in out
     assert "| seed | td3 | behavior_actor=online | arm - reference |" in table
     assert table.count("| +0.0 |") == 2  # the same files in both arms: paired to zero (seed 0 and the mean)

@@ -333,7 +333,7 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
     assert [run.train_config.seed for run in found.runs] == list(SEEDS) and found.source == run_root.parent
     assert found.others == []
     out = capsys.readouterr().out
-    assert "loaded 2 run(s)" in out and "nothing is trained here" in out and "DDPG runs for the comparisons: 0" in out
+    assert "loaded 2 runs" in out and "nothing is trained here" in out and "DDPG runs for the comparisons: 0" in out
     assert not shown
     table = notebook.run_listing(found.runs)
     assert "| seed3 | 3 | complete | 400/400 |" in str(table).replace(f"{run_root}/", "")

@@ -134,7 +134,7 @@ def test_the_notebooks_train_several_seeds_when_asked():
     try:
         nb, _ = execute("02_ddpg_hopper.ipynb", {"HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": "2",
                                                 "HW4_RESULTS": None, "HW4_ENV": None})
-        assert "training DDPG: 2 seed(s) x 600 steps" in text(nb)
+        assert "training DDPG: 2 seeds x 600 steps" in text(nb)
         assert all(f.is_complete(600) for f in folders)
     finally:  # the other notebooks' comparisons read every seed there: leave the one-seed smoke layout
         shutil.rmtree(folders[1].path, ignore_errors=True)
