@@ -139,6 +139,19 @@ def test_the_notebook_sentences_name_the_interval_they_give():
     assert "95% CI of the mean" in notebook.spread(np.arange(10.0))
 
 
+def test_the_probability_sentence_says_which_side_its_interval_puts_ahead():
+    def said(low, point, high, kind=analysis.CI):
+        p = analysis.Estimate(point, low, high, kind)
+        c = analysis.Improvement("ours over peer", ((300_000,), (300_000,)), (10, 10), {"last three": p}, None)
+        return notebook.probability_text(c)
+
+    assert said(0.28, 0.56, 0.82) == ("P(ours > peer) = 0.56 [95% CI 0.28, 0.82]: the interval holds 0.5, "
+                                      "so these runs do not tell the two apart")
+    assert said(0.00, 0.12, 0.35).endswith(": the interval lies below 0.5, so peer is ahead")
+    assert said(0.61, 0.80, 0.95).endswith(": the interval lies above 0.5, so ours is ahead")
+    assert said(float("nan"), 0.75, float("nan"), kind="") == "P(ours > peer) = 0.75 (no interval under five runs a side)"
+
+
 # ---- captions ---------------------------------------------------------------------------
 def test_every_table_caption_is_at_most_two_lines(td3, ddpg):
     cut = [up_to(r, 300_000) for r in td3]
