@@ -149,7 +149,8 @@ def test_the_probability_sentence_says_which_side_its_interval_puts_ahead():
                                       "so these runs do not tell the two apart")
     assert said(0.00, 0.12, 0.35).endswith(": the interval lies below 0.5, so peer is ahead")
     assert said(0.61, 0.80, 0.95).endswith(": the interval lies above 0.5, so ours is ahead")
-    assert said(float("nan"), 0.75, float("nan"), kind="") == "P(ours > peer) = 0.75 (no interval under five runs a side)"
+    nothing = float("nan")
+    assert said(nothing, 0.75, nothing, kind="") == "P(ours > peer) = 0.75 (no interval under five runs a side)"
 
 
 # ---- captions ---------------------------------------------------------------------------
