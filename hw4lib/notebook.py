@@ -244,10 +244,10 @@ def probability_text(comparison: Any, score: str = "last three") -> str:
     """'P(A > B) = 0.56 [95% CI 0.28, 0.82]', and what it says: which side its interval puts ahead, or that
     the interval holds 0.5 (the runs do not tell the two apart); the point alone without an interval."""
     p = comparison.probability[score]
-    said = f"P({comparison.label.replace(' over ', ' > ')}) = {p.point:.2f}"
+    ahead, behind = comparison.label.split(" over ", 1)  # analysis.summary's "X over Y"
+    said = f"P({ahead} > {behind}) = {p.point:.2f}"
     if not p.kind:
         return f"{said} (no interval under five runs a side)"
-    ahead, behind = comparison.label.split(" over ")
     reading = (f"the interval lies above 0.5, so {ahead} is ahead" if p.low > 0.5
                else f"the interval lies below 0.5, so {behind} is ahead" if p.high < 0.5
                else "the interval holds 0.5, so these runs do not tell the two apart")
