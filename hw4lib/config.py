@@ -9,10 +9,11 @@ from the handout, each a real switch:
   (the TD3 paper does this; the handout updates from t = 1);
 * ``behavior_actor``: which actor explores. The handout selects
   a_t = Π(μ(s_t; θ_tar) + N(0, σ²)), the DDPG and TD3 papers use μ(s_t; θ).
-  TD3 explores with μ(s_t; θ) by default: on ten seed pairs it scores higher than
-  with the target actor, past the rule fixed before those runs (results/README.md,
-  "Ten seeds"). DDPG explores with the handout's target actor until its own arm
-  (``sweeps/ddpg-online-10-pairs.toml``) measures the online one.
+  One rule, fixed before the runs, decided each default: the online actor only if
+  its ten-pair paired t on the last-three score at 300k is at least 2.26
+  (results/README.md).  TD3 explores with μ(s_t; θ) by default (t = 3.08); DDPG
+  with the handout's target actor (t = -0.08).  The reported runs, results/td3
+  and results/ddpg, both explore with the target actor.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ class DDPGConfig:
     hidden_sizes: tuple[int, ...] = _field((400, 300), "hidden layer widths of actor and critic")
     learning_starts: int = _field(
         10_000, "deviation: uniform-random actions and no updates for this many env steps (handout: 0)")
-    behavior_actor: Literal["target", "online"] = _field(
+    behavior_actor: Literal["target", "online"] = _field(  # target: online no better on ten seed pairs
         "target",
         "deviation switch: 'target' explores with μ(s; θ_tar) as the handout, 'online' with μ(s; θ) as the papers")
     update_dtype: Literal["float32", "bfloat16"] = _field(

@@ -336,7 +336,8 @@ RULE_T, RULE_PAIRS = 2.26, 10  # results/README.md: switch to the online actor i
 def exploring_actor(reported: dict[str, list], source: Path, at_step: int = 300_000):
     """The pre-registered rule for each algorithm's exploring actor, as a table: the arm that explores with
     the online actor against the reported runs (the target actor), seed-paired on the last-three score at
-    ``at_step``; the default switches to 'online' only if the paired t over ten pairs is at least 2.26."""
+    ``at_step``; the default switches to 'online' only if the paired t over ten pairs is at least 2.26.
+    The last column is the actor the reported runs themselves explored with."""
     from .config import AGENT_CONFIGS
     from .tables import make_table
 
@@ -345,8 +346,9 @@ def exploring_actor(reported: dict[str, list], source: Path, at_step: int = 300_
         online = [a for a in (arms(runs, source, at_step=at_step) if runs else [])
                   if a.changed.get("behavior_actor", (None, None))[1] == "online"]
         default = AGENT_CONFIGS[algo]().behavior_actor
+        used = ", ".join(sorted({f"'{r.agent_config.behavior_actor}'" for r in runs})) or "–"
         if not online:
-            rows.append([algo.upper(), "0", "–", "–", f"no arm here yet; default '{default}'"])
+            rows.append([algo.upper(), "0", "–", "–", f"no arm here yet; default '{default}'", used])
             continue
         t = online[0].paired()
         if t.n < RULE_PAIRS:
@@ -354,7 +356,8 @@ def exploring_actor(reported: dict[str, list], source: Path, at_step: int = 300_
         else:
             verdict = (f"t {'≥' if t.t >= RULE_T else '<'} {RULE_T}: "
                        + ("switch to 'online'" if t.t >= RULE_T else "stay 'target'") + f"; default '{default}'")
-        rows.append([algo.upper(), str(t.n), f"{t.mean:+.1f} ± {t.std:.1f}", f"{t.t:.2f}", verdict])
-    return make_table(["algorithm", "pairs", "online - target: mean ± std", "paired t", "rule and default"], rows,
+        rows.append([algo.upper(), str(t.n), f"{t.mean:+.1f} ± {t.std:.1f}", f"{t.t:.2f}", verdict, used])
+    return make_table(["algorithm", "pairs", "online - target: mean ± std", "paired t", "rule and default",
+                       "reported runs"], rows,
                       caption=f"Per seed, the mean of the last three evaluations up to step {at_step:,}, the arm "
                       "exploring with the online actor minus the run with the target actor.")

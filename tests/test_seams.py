@@ -164,6 +164,26 @@ def test_the_notebook_trains_the_configuration_its_section_reports(executed_note
         in text(nb)
 
 
+
+def test_each_exploring_actor_default_is_the_one_its_registered_rule_chose():
+    """The defaults of TD3Config and DDPGConfig against the committed ten pairs of each: a default changed
+    without the measurement, or a reported run trained with another actor, shows here and in the report."""
+    from hw4lib import notebook
+    from hw4lib.runs import load_runs
+
+    results = notebook.ROOT / "results"
+    table = notebook.exploring_actor({algo: load_runs(results / algo) for algo in ("td3", "ddpg")}, results)
+    cells = [[c.strip() for c in line.strip("|").split("|")] for line in str(table).splitlines()[2:]
+             if line.startswith("| ")]
+    rows = {row[0]: row for row in cells}
+    for algo, row in rows.items():
+        assert row[1] == str(notebook.RULE_PAIRS), row  # the rule has all its pairs: a verdict, not "waits"
+        chosen = "online" if float(row[3]) >= notebook.RULE_T else "target"
+        assert row[4].endswith(f"default '{chosen}'"), row
+    assert rows["TD3"][4] == "t ≥ 2.26: switch to 'online'; default 'online'"  # the README's two sentences
+    assert rows["DDPG"][4] == "t < 2.26: stay 'target'; default 'target'"
+    assert rows["TD3"][5] == rows["DDPG"][5] == "'target'"  # both reported groups explore as the handout
+
 # ---- a peer's run folders read like ours ------------------------------------------------
 
 
