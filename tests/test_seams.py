@@ -164,7 +164,6 @@ def test_the_notebook_trains_the_configuration_its_section_reports(executed_note
         in text(nb)
 
 
-
 def test_each_exploring_actor_default_is_the_one_its_registered_rule_chose():
     """The defaults of TD3Config and DDPGConfig against the committed ten pairs of each: a default changed
     without the measurement, or a reported run trained with another actor, shows here and in the report."""
@@ -183,6 +182,7 @@ def test_each_exploring_actor_default_is_the_one_its_registered_rule_chose():
     assert rows["TD3"][4] == "t ≥ 2.26: switch to 'online'; default 'online'"  # the README's two sentences
     assert rows["DDPG"][4] == "t < 2.26: stay 'target'; default 'target'"
     assert rows["TD3"][5] == rows["DDPG"][5] == "'target'"  # both reported groups explore as the handout
+
 
 # ---- a peer's run folders read like ours ------------------------------------------------
 
