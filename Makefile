@@ -16,7 +16,10 @@ help:
 	@echo "make system-deps  apt-get install the GL and TeX packages (needs root or sudo)"
 	@echo "make proofs       build build/proofs.pdf from proofs/problem1.md"
 	@echo "make report       set up everything, execute the notebooks, write build/hw4_report.pdf + build/hw4_submission.py"
-	@echo "make train        the reference runs in results/ (resumable: run it again after a stop)"
+	@echo "                  RUNS=DIR: from your own runs in DIR instead of the reference runs in results/"
+	@echo "make train        your own runs of TD3 and DDPG as the PDF reports them (sweeps/reported.toml) into"
+	@echo "                  RUNS (default runs/); STEPS (300000), SEEDS (\"0 1 2 3 4\"), WORKERS (2); resumable;"
+	@echo "                  LEARNING_STARTS (10000) and EVAL_EVERY (5000) for a small budget"
 	@echo "make venv         only set up .venv"
 
 $(STAMP): requirements.txt pyproject.toml
@@ -42,20 +45,21 @@ system-deps:
 	$$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq \
 	  --no-install-recommends $$missing >/dev/null
 
+# RUNS=DIR: the PDF's Hopper sections from your own runs in DIR (see `make train`); unset: results/.
 report: $(STAMP) system-deps
-	$(PY) -m hw4lib report $(REPORT_FLAGS)
+	$(PY) -m hw4lib report $(if $(RUNS),--runs $(RUNS)) $(REPORT_FLAGS)
 
-# Reference runs: shipped defaults, SEEDS in parallel on WORKERS processes, except that TD3 explores
-# with the handout's target actor, as in the runs the report shows (TD3Config's default is the online
-# actor; its runs are results/ablations/td3-online).
+# Your own runs of the reported groups (TD3 and DDPG as the PDF's 2.2 and 2.3 show them), with the settings
+# declared once in sweeps/reported.toml, into RUNS (never results/, which holds the committed reference runs).
+# Resumable: the same command again continues a stopped run; a larger STEPS extends finished ones.
+RUNS_DIR = $(or $(RUNS),runs)
 SEEDS   ?= 0 1 2 3 4
 WORKERS ?= 2
 STEPS   ?= 300000
 train: $(STAMP)
-	$(PY) -m hw4lib train --algo td3 --env Hopper-v5 --total-steps $(STEPS) --seeds $(SEEDS) \
-	  --behavior-actor target --workers $(WORKERS) --resume --run-dir results/td3
-	$(PY) -m hw4lib train --algo ddpg --env Hopper-v5 --total-steps $(STEPS) --seeds $(SEEDS) \
-	  --workers $(WORKERS) --resume --run-dir results/ddpg
+	$(PY) -m hw4lib sweep sweeps/reported.toml --root $(RUNS_DIR) --total-steps $(STEPS) --seeds $(SEEDS) \
+	  --workers $(WORKERS) $(if $(LEARNING_STARTS),--learning-starts $(LEARNING_STARTS)) \
+	  $(if $(EVAL_EVERY),--eval-every $(EVAL_EVERY))
 
 proofs: $(STAMP)
 	$(PY) proofs/build.py --out build/proofs.pdf

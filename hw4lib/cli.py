@@ -17,7 +17,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from .config import AGENT_CONFIGS, DEVICES, DDPGConfig, TD3Config, TrainConfig, field_help
-from .errors import UsageError, UserFacingError
+from .errors import PROG, STANDALONE, UsageError, UserFacingError
 
 EXIT_USAGE = 2
 FLAG_ALIASES = {"env_id": ("--env",)}
@@ -69,12 +69,15 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m hw4lib", description=__doc__.split("\n")[0])
+    parser = _Parser(prog=PROG, description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
     p = sub.add_parser("train", help="train DDPG or TD3 into a run folder",
                        description="Train DDPG (handout Algorithm 1) or TD3 (Algorithm 2) into a new run folder. "
-                                   "Agent flags default to the algorithm's config defaults.")
+                                   "Agent flags default to the algorithm's config defaults. Ctrl-C or SIGTERM "
+                                   "(kill, timeout, a batch scheduler) stops at the end of the episode with a "
+                                   "checkpoint that 'resume' continues from exactly, exit status 130 or 143; "
+                                   "a second one stops at once.")
     p.add_argument("--algo", choices=list(AGENT_CONFIGS), default="td3", help="algorithm (default: td3)")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="run folder to create (default: runs/<algo>-<env>-seed<seed>)")
@@ -109,6 +112,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=list(DEVICES), default=None,
                    help="where the runs train, in place of the file's [train] device (default: cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars; a line as each run finishes")
+    own = p.add_argument_group(
+        "the file's settings, replaced", "Train the file's arms with other settings, e.g. your own runs of the "
+        "reported groups: sweep sweeps/reported.toml --root my-runs --total-steps 100000 --seeds 0 1 2. The copy "
+        "kept in each arm's folder records the settings the runs were trained with.")
+    own.add_argument("--root", type=Path, default=None,
+                     help="the folder the arms' folders go under, relative to the working folder")
+    own.add_argument("--env", dest="env_id", default=None, help="gymnasium env id, for every run")
+    own.add_argument("--total-steps", type=int, default=None, help="env steps per run")
+    own.add_argument("--seeds", type=int, nargs="+", default=None, help="the seeds, each a run of every arm")
+    own.add_argument("--eval-every", type=int, default=None, help="evaluate every this many env steps")
+    own.add_argument("--eval-episodes", type=int, default=None, help="episodes per evaluation")
+    own.add_argument("--learning-starts", type=int, default=None,
+                     help="uniform-random warm-up steps before the first update, for every arm")
 
     p = sub.add_parser("resume", help="continue a stopped run to its total steps",
                        description="Continue a stopped run from its last checkpoint; the result is identical "
@@ -152,9 +168,17 @@ def build_parser() -> argparse.ArgumentParser:
                                    "folder of seed runs, peers/ included) as markdown, each arm against its "
                                    "reference seed by seed (the pairings its kept sweep grid declares), the interval "
                                    "estimates and the probabilities of improvement, and draw the comparison figure "
-                                   "under build/ (the README's numbers come from here). Nothing is written under "
-                                   "<root>.")
-    p.add_argument("root", type=Path, nargs="?", default=Path("results"), help="the results folder (default: results)")
+                                   "under build/ (the README's numbers come from here). Run folders lying directly "
+                                   "under <root> (runs/td3-s0, runs/td3-s1, runs/ddpg-s0) are grouped by algorithm, "
+                                   "env and settings (seed, budget, device, threads, checkpoint interval and "
+                                   "denormal flushing aside), one run per seed: a group is named after its folders' "
+                                   "names without the seed part (td3-s0, td3-s1: td3; seed0, seed1: <root>'s name), "
+                                   "else <algo>-<env>, with -2, -3, ... where the name is taken; a run with a seed "
+                                   "its group has already starts a second group of those settings; a run whose "
+                                   "settings no other run shares is a group of one. The summary opens with one line "
+                                   "per such group naming its folders. Nothing is written under <root>.")
+    p.add_argument("root", type=Path, nargs="?", default=Path("results"),
+                   help="the folder of runs: run folders, folders of seed runs, arms (default: results)")
     p.add_argument("--figure", type=Path, default=None,
                    help="PNG to write; the performance profile goes beside it (default: build/summary/<root>.png)")
     p.add_argument("--threshold", type=float, default=1500.0, help="return to reach (default: 1500)")
@@ -168,6 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only these groups (folder names: td3, ddpg, td3-online, sb3-td3, ...); the figures draw "
                         "every one of them, arms too (default: every group; the figures leave arms out)")
 
+    if STANDALONE:  # the single-file .py: building the PDF needs the notebooks, so `report` (the last verb) is out
+        return parser
     p = sub.add_parser("report", help="build the submission: the PDF and the single .py",
                        description="Execute every notebook headless, join them in handout order behind a title "
                                    "page with the statements from report.toml, and write build/hw4_report.pdf "
@@ -179,6 +205,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-execute", action="store_true",
                    help="reuse notebooks already executed into <out-dir>/executed")
     p.add_argument("--code-only", action="store_true", help="only write the single-file .py")
+    p.add_argument("--runs", type=Path, default=None, metavar="DIR",
+                   help="build the Hopper sections from your own runs in DIR (its td3/ and ddpg/ folders, as "
+                        "`make train RUNS=DIR` makes them) instead of the committed reference runs in results/")
     return parser
 
 
@@ -191,9 +220,11 @@ def _summary(args: argparse.Namespace) -> None:
 
     if args.at_step is not None and args.at_step <= 0:
         raise UsageError(f"--at-step must be a positive number of env steps, got {args.at_step}")
-    groups, pairs = analysis.load_groups(args.root)
+    found = analysis.find_groups(args.root)
+    groups, pairs = found.groups, found.pairs
     if not groups:
-        raise UsageError(f"no run folders under {args.root} (a folder of seed runs, or a sweep grid's arms)")
+        raise UsageError(f"no run folders under {args.root} (run folders, a folder of seed runs, or a sweep "
+                         "grid's arms)")
     for run in (run for runs in groups.values() for run in runs if len(run.evaluations["step"])):
         if args.at_step is not None and args.at_step < run.evaluations["step"][0]:
             raise UsageError(f"--at-step {args.at_step:,} is before the first evaluation of {run.run_dir} "
@@ -212,6 +243,13 @@ def _summary(args: argparse.Namespace) -> None:
         versus = [(x, y) for i, x in enumerate(names) for y in names[i + 1:]]
     else:
         versus = [_pair(text, groups) for text in args.versus]
+    if by_settings := [group for group in found.by_settings if group.name in groups]:
+        print(f"Run folders under {args.root} grouped by algorithm, env and settings (seed and budget aside):\n")
+        for group in by_settings:
+            run = group.runs[0]
+            print(f"- {group.name} ({run.algo}, {run.train_config.env_id}, {tables.count(len(group.runs), 'run')}): "
+                  f"{', '.join(group.folders)}" + (f"; {group.note}" if group.note else ""))
+        print()
     result = analysis.summary(groups, pairs, versus, step=args.at_step)
     at = "" if args.at_step is None else f", at step {args.at_step:,}"
     for name, runs in groups.items():
@@ -258,7 +296,10 @@ def _report(args: argparse.Namespace) -> None:
         return
     from .report import build_report
 
-    result = build_report(args.out_dir, args.settings, show_code=args.show_code, execute=not args.no_execute)
+    if args.runs is not None and args.no_execute:  # the notebooks executed earlier show other runs
+        raise UsageError("--runs needs the notebooks executed on those runs: leave out --no-execute")
+    result = build_report(args.out_dir, args.settings, show_code=args.show_code, execute=not args.no_execute,
+                          runs=args.runs)
     print(f"{result.pdf} and {result.code} written in {result.seconds:.0f} s")
     if result.missing_characters:
         print(f"warning: the PDF font lacks {', '.join(result.missing_characters)}", file=sys.stderr)
@@ -281,7 +322,7 @@ def _train(args: argparse.Namespace) -> None:
         _train_seeds(args, agent_config, train_config, args.run_dir or Path("runs") / f"{args.algo}-{env_name}")
         return
     if args.resume:
-        raise UsageError("--resume goes with --seeds; for one run use: python -m hw4lib resume RUN_DIR")
+        raise UsageError(f"--resume goes with --seeds; for one run use: {PROG} resume RUN_DIR")
     run_dir = args.run_dir or Path("runs") / f"{args.algo}-{env_name}-seed{train_config.seed}"
     run = train(agent_config, train_config, run_dir, overwrite=args.overwrite, progress=not args.no_progress)
     _print_summary(run)
@@ -292,7 +333,7 @@ def _train_seeds(args: argparse.Namespace, agent_config: DDPGConfig, train_confi
 
     if args.workers < 1:
         raise UsageError(f"--workers must be a positive integer, got {args.workers}")
-    with _sigterm_as_interrupt():
+    with _sigterm_as_interrupt("continue with the same command" + ("" if args.resume else " and --resume")):
         done = sweep.train_seeds(agent_config, train_config, args.seeds, root, workers=args.workers,
                                  overwrite=args.overwrite, resume=args.resume, progress=not args.no_progress)
     for run_dir in done:
@@ -302,7 +343,14 @@ def _train_seeds(args: argparse.Namespace, agent_config: DDPGConfig, train_confi
 def _sweep(args: argparse.Namespace) -> None:
     from . import sweep
 
-    grid = sweep.load_sweep(args.file)
+    results = (Path(__file__).resolve().parents[1] / "results").resolve()
+    if args.root is not None and (args.root.resolve() == results or results in args.root.resolve().parents):
+        raise UsageError(f"--root {args.root} is inside {results}, the committed reference runs' folder; "
+                         "name a folder of your own (e.g. runs)")
+    train = {name: value for name in ("eval_every", "eval_episodes") if (value := getattr(args, name)) is not None}
+    grid = sweep.with_settings(args.file, root=args.root, env=args.env_id, total_steps=args.total_steps,
+                               seeds=args.seeds, train=train, overrides=None if args.learning_starts is None
+                               else {"learning_starts": args.learning_starts})
     if args.device is not None:
         grid = replace(grid, train_config=replace(grid.train_config, device=args.device))
     if args.status:
@@ -315,10 +363,14 @@ def _sweep(args: argparse.Namespace) -> None:
 
 
 @contextlib.contextmanager
-def _sigterm_as_interrupt():
-    """`kill` (SIGTERM) ends a sweep like Ctrl-C does: through the cluster's clean shut-down."""
+def _sigterm_as_interrupt(hint: str = "continue with the same command"):
+    """`kill` (SIGTERM) ends a sweep like Ctrl-C does: its runs stop at their episode ends with a checkpoint,
+    then the cluster shuts down cleanly (``sweep.run_sweep``); a second one stops at once. Exit status 143.
+    ``hint``, printed when it stops so, says how to go on."""
+    from .training import Interrupted
+
     def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
+        raise Interrupted(f"signal {signum}", signum)
 
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -326,6 +378,9 @@ def _sigterm_as_interrupt():
     previous = signal.signal(signal.SIGTERM, interrupt)
     try:
         yield
+    except KeyboardInterrupt:
+        print(hint, file=sys.stderr)
+        raise
     finally:
         signal.signal(signal.SIGTERM, previous)
 
@@ -361,6 +416,19 @@ def _evaluate(args: argparse.Namespace) -> None:
           f"{np.mean(returns):.1f} ± {np.std(returns):.1f} (min {np.min(returns):.1f}, max {np.max(returns):.1f})")
 
 
+def _render_line(result: dict, index: int, seed: int | None, eval_episodes: int) -> str:
+    """One filmed episode's line, its start state in words: ``env.reset(seed=...)`` with the seed of the
+    episode of the run's evaluations it replays (``rollout.evaluation_seeds``), or from ``--seed``."""
+    if seed is not None:
+        whose = f"--seed {seed}" + (f" + {index}" if index else "")
+    elif index < eval_episodes:
+        whose = f"the seed of episode {index + 1} of every evaluation of the run"
+    else:
+        whose = f"entry {index + 1} of the run's evaluation seeds; its evaluations use the first {eval_episodes}"
+    return ", ".join([f"start-state seed {result['seed']} ({whose})"] + [
+        f"{k} {v:.1f}" if isinstance(v, float) else f"{k} {v}" for k, v in result.items() if k != "seed"])
+
+
 def _render(args: argparse.Namespace) -> None:
     for name in ("episodes", "width", "height", "fps"):
         if getattr(args, name) <= 0:
@@ -369,13 +437,31 @@ def _render(args: argparse.Namespace) -> None:
 
     results = render_run(args.run_dir, args.out, episodes=args.episodes, seed=args.seed, width=args.width,
                          height=args.height, fps=args.fps, backend=args.backend, quality=args.quality)
-    for r in results:
-        print(", ".join(f"{k} {v:.1f}" if isinstance(v, float) else f"{k} {v}" for k, v in r.items()))
+    from .runs import RunFolder
+
+    eval_episodes = RunFolder(args.run_dir).train_config().eval_episodes
+    for i, r in enumerate(results):
+        print(_render_line(r, i, args.seed, eval_episodes))
+
+
+def _complete_line(run_dir: Path, total_steps: int | None) -> str | None:
+    """One line for a ``resume`` with nothing to do (the run is at its budget, closed), else None."""
+    from .runs import RunFolder
+
+    folder = RunFolder(run_dir)
+    budget = folder.train_config().total_steps  # a missing or foreign folder is refused here
+    if total_steps not in (None, budget) or not folder.is_complete(budget):
+        return None
+    further = (f"to train it further: {PROG} resume {run_dir} --total-steps N, N > {budget}"
+               if folder.has_checkpoint() else "it keeps no checkpoint, so it cannot be extended")
+    return f"{run_dir} is complete: trained to its total_steps, {budget:,} steps; nothing to resume ({further})"
 
 
 def _resume(args: argparse.Namespace) -> None:
     from .training import resume
 
+    if line := _complete_line(args.run_dir, args.total_steps):
+        print(line, file=sys.stderr)
     _print_summary(resume(args.run_dir, total_steps=args.total_steps, flush_denormals=args.flush_denormals,
                           progress=not args.no_progress))
 
@@ -391,8 +477,8 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:  # bad input (a bad run folder too: RunFolderError is one): one line, nothing written
         print(f"error: {exc}", file=sys.stderr)  # any other ValueError is a bug and keeps its traceback
         return EXIT_USAGE
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM, stopped with a checkpoint or at once: 128 + the signal
+        return 128 + (getattr(exc, "signum", None) or signal.SIGINT)  # 130 (Ctrl-C), 143 (SIGTERM)
     except UserFacingError as exc:  # the machine or the run (no GL backend, a numerical fault): the message only
         print(f"error: {exc}", file=sys.stderr)
         return 1

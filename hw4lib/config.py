@@ -159,6 +159,15 @@ class TrainConfig:
 AGENT_CONFIGS: dict[str, type[DDPGConfig]] = {"ddpg": DDPGConfig, "td3": TD3Config}
 
 
+def check_budget(agent_config: DDPGConfig, train_config: TrainConfig) -> None:
+    """Refuse a budget that is all warm-up: the loop updates only after ``learning_starts`` steps, so a run
+    of ``total_steps <= learning_starts`` would train nothing and report an untrained policy as its result."""
+    total, warmup = train_config.total_steps, agent_config.learning_starts
+    _check(total > warmup, f"--total-steps {total:,} is not above --learning-starts {warmup:,}: every step would "
+                           f"be warm-up and no update would run; give a larger --total-steps or a smaller "
+                           f"--learning-starts")
+
+
 def agent_config_for(algo: str, **overrides: Any) -> DDPGConfig:
     """The config class of ``algo`` ('ddpg' or 'td3') built with ``overrides``."""
     if algo not in AGENT_CONFIGS:

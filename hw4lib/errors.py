@@ -1,6 +1,12 @@
-"""The two base classes of the failures a user can act on from the message alone."""
+"""The two base classes of the failures a user can act on from the message alone, and the name those
+messages, usage lines and hints give the program."""
 
 from __future__ import annotations
+
+# the one source of the program's name in every usage line and hint; the single-file .py (hw4lib.bundle)
+# rewrites these two lines to name its own file and to leave out `report`, which needs the notebooks
+PROG = "python -m hw4lib"
+STANDALONE = False
 
 
 class UsageError(ValueError):

@@ -10,6 +10,7 @@ all pair an arm with its reference through it.
 
 from __future__ import annotations
 
+import json
 import re
 import tomllib
 from collections.abc import Sequence
@@ -17,7 +18,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, agent_config_for
+from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, agent_config_for, check_budget
 from .errors import UsageError
 
 GRID_PREFIX = "sweep-"           # <arm folder>/sweep-<file stem>.toml: the grid, kept with its results
@@ -78,7 +79,74 @@ def load_sweep(path: str | Path) -> Sweep:
     path = Path(path)
     if not path.is_file():
         raise SweepFileError(f"sweep file {path} does not exist")
-    return _parse(path.read_text(), path.stem, str(path), lambda root: (path.parent / root).resolve())
+    return _budgets_checked(_parse(path.read_text(), path.stem, str(path), lambda root: (path.parent / root).resolve()),
+                            str(path))
+
+
+def _budgets_checked(sweep: Sweep, where: str) -> Sweep:
+    """A grid to train: every arm's budget must get past its warm-up (``config.check_budget``). Grids kept
+    beside finished runs are only read, so ``kept_grids`` does not ask."""
+    for arm in sweep.arms:
+        try:
+            check_budget(arm.agent_config, sweep.train_config)
+        except UsageError as exc:
+            raise SweepFileError(f"{where}: arm '{arm.name}': {exc}") from None
+    return sweep
+
+
+def with_settings(path: str | Path, *, root: str | Path | None = None, env: str | None = None,
+                  total_steps: int | None = None, seeds: Sequence[int] | None = None,
+                  train: dict[str, Any] | None = None, overrides: dict[str, Any] | None = None) -> Sweep:
+    """The sweep file at ``path`` with some settings replaced, as ``sweep FILE --root ... --total-steps ...``
+    trains it: ``root`` (relative to the working folder, not to the file), the env, the budget, the seeds,
+    ``[train]`` fields and agent ``overrides`` for every arm. The grid is rebuilt from a TOML text that says
+    exactly that, so the copy kept in each arm's folder describes the runs it holds, not the file's defaults."""
+    path = Path(path)
+    if not path.is_file():
+        raise SweepFileError(f"sweep file {path} does not exist")
+    base = _parse(path.read_text(), path.stem, str(path), lambda root: (path.parent / root).resolve())
+    data = tomllib.loads(base.text)
+    for key, value in (("root", None if root is None else str(root)), ("env", env),
+                       ("total_steps", total_steps), ("seeds", None if seeds is None else list(seeds))):
+        if value is not None:
+            data[key] = value
+    if train:
+        data["train"] = {**data.get("train", {}), **train}
+    for spec in data["arms"].values() if overrides else ():
+        spec["overrides"] = {**spec.get("overrides", {}), **overrides}
+    changed = [f"{k}={v}" for k, v in (("root", root), ("env", env), ("total_steps", total_steps),
+                                       ("seeds", None if seeds is None else " ".join(map(str, seeds))))
+               if v is not None] + [f"{k}={v}" for k, v in {**(train or {}), **(overrides or {})}.items()]
+    if not changed:
+        return _budgets_checked(base, str(path))
+    text = (f"# {Path(path).name} with {', '.join(changed)}: the grid these runs were trained with\n"
+            + _toml(data))
+    where = f"{path} with {', '.join(changed)}"
+    return _budgets_checked(_parse(text, base.name, where, lambda folder: Path(folder).resolve()), where)
+
+
+def _toml(data: dict[str, Any]) -> str:
+    """A sweep file's tables as TOML (the subset ``_parse`` reads: scalars, lists, inline tables)."""
+    def key(name: str) -> str:
+        return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name)
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return repr(v)
+        if isinstance(v, str):
+            return json.dumps(v)  # a TOML basic string: JSON's escapes are TOML's
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        return "{ " + ", ".join(f"{key(k)} = {value(x)}" for k, x in v.items()) + " }"
+
+    lines = [f"{key(k)} = {value(v)}" for k, v in data.items() if k not in ("train", "arms")]
+    if data.get("train"):
+        lines += ["", "[train]", *(f"{key(k)} = {value(v)}" for k, v in data["train"].items())]
+    for name, spec in data["arms"].items():
+        lines += ["", f"[arms.{key(name)}]", *(f"{key(k)} = {value(v)}" for k, v in spec.items())]
+    return "\n".join(lines) + "\n"
 
 
 def kept_grids(root: str | Path) -> list[Sweep]:
@@ -200,6 +268,7 @@ def one_arm(agent_config: DDPGConfig, train_config: TrainConfig, seeds: Sequence
     """``train --seeds``: one arm, its runs in ``root/seed<S>`` as always."""
     if not seeds or len(set(seeds)) != len(seeds):
         raise SweepFileError(f"seeds must be distinct and at least one, got {list(seeds)}")
+    check_budget(agent_config, train_config)
     arm = Arm(agent_config.algo, agent_config, Path(root).resolve(), {})
     return Sweep("train", train_config, tuple(seeds), (arm,))
 

@@ -1,10 +1,12 @@
 """What the Hopper notebooks (02 DDPG, 03 TD3) share, so that they hold only text, calls and figures:
-the env and rendering setup, loading the runs (or training a short budget when there are none), the
+the env and rendering setup, loading the runs (or training a budget of the student's own), every sentence
+that states a fact of the runs shown (computed from their folders, never written for one set of runs), the
 hyperparameter table, the collapse measurements and the video of the trained policy.
 
 Environment variables, read here and nowhere else: ``HW4_ENV`` (default Hopper-v5), ``HW4_RESULTS``
-(default the checkout's ``results/``), ``HW4_TRAIN_STEPS`` and ``HW4_TRAIN_SEEDS`` (train here instead
-of loading; runs go to ``build/notebook-runs``).
+(default the checkout's ``results/``; ``make report RUNS=DIR`` sets it), ``HW4_TRAIN_STEPS``,
+``HW4_TRAIN_SEEDS`` and ``HW4_LEARNING_STARTS`` (train here instead of loading, with the settings of
+``sweeps/reported.toml``; runs go to ``build/notebook-runs``; see ``own_budget``).
 """
 
 from __future__ import annotations
@@ -22,7 +24,9 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]  # the checkout
+REPORTED = ROOT / "sweeps" / "reported.toml"  # the reported groups' settings, declared once
 DEFAULT_STEPS = 20_000  # what a notebook trains when there are no runs: far too few for Hopper to learn
+WARMUP_SHARE = 5  # an own budget below 5 x the reported warm-up warms up for a fifth of it (own_budget)
 
 
 class Listing(str):
@@ -69,14 +73,33 @@ class Setup:
         return time.perf_counter() - self.started
 
 
+def runs_env() -> str | None:
+    """The env of the runs the sections would load (``HW4_RESULTS``, default ``results/``), read from their
+    config.json alone (nothing imported): Hopper-v5 where they hold it, else their one env; None for none or
+    several. So ``make report RUNS=DIR`` shows DIR's env without ``HW4_ENV``."""
+    from .errors import UsageError
+    from .runs import RunFolder
+
+    if _env_int("HW4_TRAIN_STEPS", 1) is not None:  # training here: the env is HW4_ENV's or Hopper's
+        return None
+    envs = set()
+    for algo in ("td3", "ddpg"):
+        folder = results_folder() / algo
+        for path in sorted(folder.iterdir()) if folder.is_dir() else ():
+            with contextlib.suppress(UsageError):  # not a run folder: not a run to show
+                envs.add(RunFolder(path).train_config().env_id)
+    return "Hopper-v5" if "Hopper-v5" in envs else envs.pop() if len(envs) == 1 else None
+
+
 def setup() -> Setup:
-    """The env (``HW4_ENV``) and, for a MuJoCo env, the offscreen rendering backend. MuJoCo binds its
-    OpenGL backend when it is first imported, so call this before anything makes an env."""
+    """The env (``HW4_ENV``; unset: the env of the runs to show, ``runs_env``) and, for a MuJoCo env, the
+    offscreen rendering backend. MuJoCo binds its OpenGL backend when it is first imported, so call this
+    before anything makes an env."""
     from . import render
     from .envs import is_mujoco
 
     started = time.perf_counter()
-    env_id = os.environ.get("HW4_ENV", "").strip() or "Hopper-v5"
+    env_id = os.environ.get("HW4_ENV", "").strip() or runs_env() or "Hopper-v5"
     mujoco, backend = is_mujoco(env_id), None
     if mujoco:
         try:
@@ -89,44 +112,141 @@ def setup() -> Setup:
     return Setup(env_id, env_id == "Hopper-v5", mujoco, backend, started)
 
 
+def _box(space: Any) -> str:
+    """'11 real values, unbounded' or '3 values, each in [-1, 1]': a Box space in words, never its repr."""
+    low, high = np.asarray(space.low, dtype=float).ravel(), np.asarray(space.high, dtype=float).ravel()
+    n = f"{low.size} real {'value' if low.size == 1 else 'values'}"
+    if np.all(np.isinf(low)) and np.all(np.isinf(high)):
+        return f"{n}, unbounded"
+    if np.all(low == low[0]) and np.all(high == high[0]):
+        return f"{n}, each in [{low[0]:g}, {high[0]:g}]"
+    return f"{n}, bounded coordinate by coordinate: " + ", ".join(f"[{a + 0:g}, {b + 0:g}]" for a, b in zip(low, high))
+
+
+def environment_text(env_id: str) -> str:
+    """Section 2.1 for the env the runs are of: its heading, what it is (from its spec; Hopper's own words
+    only for Hopper) and how the loop stores its two endings."""
+    import gymnasium as gym
+
+    env = gym.make(env_id)
+    try:
+        obs, act, limit = _box(env.observation_space), _box(env.action_space), env.spec.max_episode_steps
+    finally:
+        env.close()
+    if env_id.startswith("Hopper-"):
+        what = (f"`{env_id}` from Gymnasium (MuJoCo): 11 real-valued observations (height, joint angles, "
+                f"velocities), 3 torques in $[-1, 1]$, a reward per step of a healthy bonus plus the forward velocity "
+                f"minus a control cost in $\\|a\\|^2$. An episode *terminates* when the hopper falls (height, torso "
+                f"angle or a state out of range) and is *truncated* after {limit:,} steps; printed below from the "
+                f"env itself.")
+        why = "the hopper did not fall, time ran out"
+    else:
+        what = (f"`{env_id}` from Gymnasium, the env these runs are of: the observation is {obs}, the action "
+                f"{act}; " + (f"an episode is *truncated* after {limit:,} steps" if limit else "no time limit")
+                + "; printed below from the env itself.")
+        why = "the episode did not end, time ran out"
+    return (f"# 2.1 Environment: {env_id}\n\n{what}\n\nThe two endings are stored differently. On termination $s'$ "
+            f"is terminal and the target is $y = r$. On truncation ({why}) the stored transition keeps its real "
+            f"next observation with `terminated = False`, so the target still bootstraps, "
+            f"$y = r + \\gamma Q(s', a'; \\phi_{{\\text{{tar}}}})$.")
+
+
 def describe_env(env_id: str) -> None:
-    """The spaces, the time limit and, for Hopper, the reward and the healthy ranges."""
+    """The spaces and the time limit in words and, for Hopper, the reward and the healthy ranges."""
     import gymnasium as gym
 
     env = gym.make(env_id)
     print("env:              ", env_id)
-    print("observation space:", env.observation_space)
-    print("action space:     ", env.action_space)
-    print("truncation after: ", env.spec.max_episode_steps, "steps")
+    print("observation:      ", _box(env.observation_space))
+    print("action:           ", _box(env.action_space))
+    print("truncation after: ", f"{env.spec.max_episode_steps} steps" if env.spec.max_episode_steps else "none")
     if env_id == "Hopper-v5":
         hopper = env.unwrapped
         print(f"reward per step:   {hopper._healthy_reward} (healthy) + {hopper._forward_reward_weight} * x-velocity"
               f" - {hopper._ctrl_cost_weight} * ||a||^2")
-        print("healthy ranges:    z", hopper._healthy_z_range, "angle", hopper._healthy_angle_range,
-              "other states", hopper._healthy_state_range)
+        print("healthy ranges:    z", tuple(map(float, hopper._healthy_z_range)), "angle",
+              tuple(map(float, hopper._healthy_angle_range)), "other states",
+              tuple(map(float, hopper._healthy_state_range)))
     env.close()
+
+
+@dataclass(frozen=True)
+class OwnBudget:
+    """What the notebooks train when ``HW4_TRAIN_STEPS`` is set (``own_budget``)."""
+
+    steps: int            # HW4_TRAIN_STEPS
+    seeds: int            # HW4_TRAIN_SEEDS, default 1
+    learning_starts: int  # HW4_LEARNING_STARTS, default the reported warm-up or a fifth of the budget
+
+
+def _env_int(name: str, low: int) -> int | None:
+    from .errors import UsageError
+
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return None
+    try:
+        value = int(text.replace("_", ""))
+    except ValueError:
+        value = None
+    if value is None or value < low:
+        raise UsageError(f"{name}={text!r}: expected an integer >= {low}")
+    return value
+
+
+def own_budget(default_steps: int | None = None) -> OwnBudget | None:
+    """The notebooks' budget switch, checked before anything trains (``report`` asks it first, so a bad one
+    is one line): ``HW4_TRAIN_STEPS`` steps per seed, ``HW4_TRAIN_SEEDS`` seeds (default 1), a warm-up of
+    ``HW4_LEARNING_STARTS`` steps, by default the reported runs' 10,000 or, when that is more than a fifth
+    of the budget, a fifth of it (a 2,000-step budget warms up for 400 and then updates 1,600 times).
+    None when ``HW4_TRAIN_STEPS`` is unset and no ``default_steps`` is given."""
+    from .errors import UsageError
+
+    steps = _env_int("HW4_TRAIN_STEPS", 1) or default_steps
+    if steps is None:
+        return None
+    seeds = _env_int("HW4_TRAIN_SEEDS", 1) or 1
+    reported = min(arm.agent_config.learning_starts for arm in _reported_grid().arms)
+    warmup = _env_int("HW4_LEARNING_STARTS", 0)
+    warmup = min(reported, steps // WARMUP_SHARE) if warmup is None else warmup
+    if steps <= warmup:
+        raise UsageError(f"HW4_TRAIN_STEPS={steps} is not above HW4_LEARNING_STARTS={warmup}: every step would be "
+                         f"warm-up and no update would run; give a larger HW4_TRAIN_STEPS or a smaller "
+                         f"HW4_LEARNING_STARTS")
+    return OwnBudget(steps, seeds, warmup)
+
+
+def _reported_grid(**settings: Any):
+    """``sweeps/reported.toml``, with ``settings`` replaced (``grids.with_settings``)."""
+    from .grids import with_settings
+
+    return with_settings(REPORTED, **settings)
 
 
 @dataclass
 class Runs:
     runs: list           # the algorithm's runs of the env
-    source: Path         # the folder they came from: results/, or build/notebook-runs when trained here
+    source: Path         # the folder they came from: results/, HW4_RESULTS, or build/notebook-runs when trained here
     others: list         # the other algorithm's runs in the same folder (for the comparisons)
+    trained_here: bool = False
+
+
+def results_folder() -> Path:
+    return Path(os.environ.get("HW4_RESULTS", "").strip() or ROOT / "results").resolve()
 
 
 def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     """The runs of ``algo`` on ``env_id`` from ``HW4_RESULTS`` (default ``results/``); with none, or with
-    ``HW4_TRAIN_STEPS`` set, ``HW4_TRAIN_SEEDS`` seeds (default 1) of the shipped defaults trained here for
-    ``HW4_TRAIN_STEPS`` (default 20,000) steps. ``run_listing`` shows which runs it found."""
+    ``HW4_TRAIN_STEPS`` set, the reported group's settings (``sweeps/reported.toml``) trained here on the
+    budget of ``own_budget`` (default 20,000 steps, one seed). ``run_listing`` shows which runs it found."""
     from . import sweep, training
-    from .config import TrainConfig
     from .runs import load_run, load_runs
     from .tables import count
 
-    results = Path(os.environ.get("HW4_RESULTS", ROOT / "results"))
+    results = results_folder()
     here = ROOT / "build" / "notebook-runs"
     here = here if env_id == "Hopper-v5" else here / env_id.replace(":", "_").replace("/", "_")
-    budget = os.environ.get("HW4_TRAIN_STEPS", "").strip()
+    budget = own_budget()
     found = [] if budget else load_runs(results / algo)
     runs = [run for run in found if run.train_config.env_id == env_id]
     source = results if runs else here
@@ -139,26 +259,28 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
             print(f"No runs of {env_id} in {shown_path(results / algo)}: produce them with `make train`,\n"
                   f"or set HW4_TRAIN_STEPS. Training {DEFAULT_STEPS:,} steps per seed\n"
                   "here instead, far too few for Hopper to learn.")
-        steps, n_seeds = int(budget or DEFAULT_STEPS), int(os.environ.get("HW4_TRAIN_SEEDS", "1"))
-        every = min(TrainConfig().eval_every, max(1, steps // 4))  # a short budget still gets a few evaluations
-        train_config = TrainConfig(env_id=env_id, total_steps=steps, eval_every=every)
-        agent_config = reported_config(algo, results)
-        print(f"training {algo.upper()}: {count(n_seeds, 'seed')} x {steps:,} steps of {env_id}, "
-              f"evaluation every {every:,} steps, into {shown_path(here / algo)}")
-        if n_seeds == 1:  # in this process: no cluster to start for one run
+        budget = budget or own_budget(DEFAULT_STEPS)
+        every = min(_reported_grid().train_config.eval_every, max(1, budget.steps // 4))  # a few evaluations
+        grid = _reported_grid(root=here, env=env_id, total_steps=budget.steps, seeds=range(budget.seeds),
+                              train={"eval_every": every}, overrides={"learning_starts": budget.learning_starts})
+        arm = next(arm for arm in grid.arms if arm.name == algo)
+        print(f"training {algo.upper()}: {count(budget.seeds, 'seed')} x {budget.steps:,} steps of {env_id} "
+              f"({budget.learning_starts:,} of warm-up), evaluation every {every:,} steps, with the settings of "
+              f"{shown_path(REPORTED)}, into {shown_path(here / algo)}")
+        if budget.seeds == 1:  # in this process: no cluster to start for one run
             folders = [sweep.seed_dir(here / algo, 0)]
-            training.train(agent_config, replace(train_config, seed=0), folders[0], overwrite=True, progress=False)
+            training.train(arm.agent_config, grid.train_config, folders[0], overwrite=True, progress=False)
         else:  # the sweep's line per finished run names the checkout's absolute path: the table below says it
             with contextlib.redirect_stderr(io.StringIO()):
-                folders = sweep.train_seeds(agent_config, train_config, list(range(n_seeds)), here / algo,
-                                            workers=min(n_seeds, os.cpu_count() or 1), overwrite=True,
+                folders = sweep.train_seeds(arm.agent_config, grid.train_config, list(grid.seeds), here / algo,
+                                            workers=min(budget.seeds, os.cpu_count() or 1), overwrite=True,
                                             progress=False)
         runs = [load_run(folder) for folder in folders]  # the wall times are in their metadata.json
     others = []
     if other is not None:
         others = [run for run in load_runs(source / other) if run.train_config.env_id == env_id]
         print(f"{other.upper()} runs for the comparisons: {len(others)} in {shown_path(source / other)}")
-    return Runs(runs, source, others)
+    return Runs(runs, source, others, trained_here=source == here)
 
 
 def run_listing(runs: list):
@@ -176,37 +298,139 @@ def run_listing(runs: list):
                       "figures and tables show them as far as they got.")
 
 
+def seeds_text(seeds: list[int]) -> str:
+    """'seed 3', 'seeds 0-9', 'seeds 1, 4 and 7'."""
+    seeds = sorted(seeds)
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
+    if seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"seeds {seeds[0]}-{seeds[-1]}"
+    return "seeds " + ", ".join(map(str, seeds[:-1])) + f" and {seeds[-1]}"
+
+
+def _steps(values: list[int]) -> str:
+    values = sorted(set(values))
+    return f"{values[0]:,}" if len(values) == 1 else f"{values[0]:,} to {values[-1]:,}"
+
+
 def what_was_run(runs: list, name: str) -> str:
-    """One sentence: how many seeds, how many steps, from which folder."""
+    """How many seeds, how many steps, from which folder; how long the warm-up was; which budgets."""
     from .runs import trained_so_far
     from .tables import count
 
-    ends = sorted({trained_so_far(run)[0] for run in runs})
-    steps = f"{ends[0]:,}" if len(ends) == 1 else f"{ends[0]:,} to {ends[-1]:,}"
-    seeds = sorted(run.train_config.seed for run in runs)
-    span = f"seed {seeds[0]}" if len(seeds) == 1 else f"seeds {seeds[0]}-{seeds[-1]}"
-    return (f"{name}: {count(len(runs), 'run')} ({span}) of {steps} env steps on {runs[0].train_config.env_id}, from "
-            f"`{shown_path(Path(runs[0].run_dir).parent)}`, with the config below.")
+    warmups = [run.agent_config.learning_starts for run in runs]
+    return (f"{name}: {count(len(runs), 'run')} ({seeds_text([run.train_config.seed for run in runs])}) of "
+            f"{_steps([trained_so_far(run)[0] for run in runs])} env steps on {runs[0].train_config.env_id}, "
+            f"the first {_steps(warmups)} of them uniform-random warm-up, from "
+            f"`{shown_path(Path(runs[0].run_dir).parent)}`, with the config below. {budgets_text(runs)}")
 
 
-def reported_config(algo: str, results: Path) -> Any:
-    """The agent config of the runs the section reports (``results/<algo>``), so that a student who trains
-    here gets the algorithm the text describes; the library's default where there are none. One line
-    says where the two differ (TD3's exploring actor: the reported runs use the handout's)."""
-    from .config import AGENT_CONFIGS, differences
-    from .runs import load_runs
+def budgets_text(runs: list) -> str:
+    """Each run's budget as its folder records it: the budget it started with and every extension
+    (``resume --total-steps``), e.g. 'Seeds 0-4 were trained for 300,000 steps, then extended to 400,000 ...'."""
+    by_history: dict[tuple[int, ...], list[int]] = {}
+    for run in runs:
+        budgets = [run.train_config.total_steps]
+        for entry in run.metadata.get("extended", []):  # each continuation, with the budget it ran to
+            budgets.append(int(entry.get("total_steps", budgets[-1])))
+        first = budgets[1] if len(budgets) > 1 else budgets[0]  # the budget the run was started with
+        history = tuple(dict.fromkeys([first, *(b for b in budgets[1:] if b > first)]))
+        by_history.setdefault(history, []).append(run.train_config.seed)
+    if len(by_history) == 1 and len(next(iter(by_history))) == 1:
+        return f"Every run was trained to a budget of {next(iter(by_history))[0]:,} steps."
+    parts = []
+    for history, seeds in sorted(by_history.items()):
+        who = seeds_text(seeds)
+        who = who[0].upper() + who[1:]
+        if len(history) == 1:
+            parts.append(f"{who} {'was' if len(seeds) == 1 else 'were'} trained to {history[0]:,} steps.")
+        else:
+            parts.append(f"{who} {'was' if len(seeds) == 1 else 'were'} trained to {history[0]:,} steps, then "
+                         f"extended to {' and then '.join(f'{b:,}' for b in history[1:])} (`resume --total-steps`, "
+                         f"which replays the first {history[0]:,} bit for bit).")
+    return " ".join(parts)
 
-    default = AGENT_CONFIGS[algo]()
-    reported = load_runs(results / algo)
-    if not reported:
-        print(f"no reported runs in {shown_path(results / algo)}: training the library's defaults")
-        return default
-    config = reported[0].agent_config
-    changed = differences(default, config)
-    if changed:
-        print(f"training {algo.upper()} as {shown_path(results / algo)} was trained: "
-              + ", ".join(f"{k}={new!r} (the library's default: {old!r})" for k, (old, new) in changed.items()))
-    return config
+
+def whose_runs(found: Runs) -> str:
+    """Whose runs the Hopper sections show: the committed reference runs, or runs trained on given dates and
+    machines by this checkout (their metadata.json: start time, CPU, commit)."""
+    from .runs import _git_commit
+    from .tables import count
+
+    runs = found.runs + ([] if found.trained_here else found.others)  # both algorithms' runs, when loaded
+    dates = sorted({str(run.metadata.get("started", "?"))[:10] for run in runs})
+    when = dates[0] if len(dates) == 1 else f"between {dates[0]} and {dates[-1]}"
+    machine = [run.metadata.get("machine", {}) for run in runs]
+    cpus = sorted({m.get("cpu") or m.get("processor") or "?" for m in machine})
+    cores = sorted({m.get("cpus") for m in machine if m.get("cpus")})
+    where = " and ".join(cpus) + (f" ({'/'.join(map(str, cores))} cores)" if cores else "")
+    commits = sorted({str(run.metadata.get("git_commit", "?"))[:7] for run in runs})
+    if Path(found.source).resolve() == (ROOT / "results").resolve():
+        return (f"The runs shown are the committed reference runs in `results/` ({count(len(runs), 'run')}, "
+                f"started {when}); `results/README.md` gives the command, date, commit and machine of each.")
+    head = _git_commit()[:7]
+    by = (f"this checkout (commit {head})" if commits == [head] else
+          f"hw4lib at commit{'s' if len(commits) > 1 else ''} {', '.join(commits)}")
+    how = "by this notebook's budget switch (`HW4_TRAIN_STEPS`)" if found.trained_here else \
+        f"in `{shown_path(found.source)}`"
+    return (f"The runs shown are not the committed reference runs: {count(len(runs), 'run')} trained {how}, "
+            f"started {when} on {where} by {by}.")
+
+
+def evaluation_text(runs: list) -> str:
+    """How the runs were evaluated, from their configs."""
+    every = _steps([run.train_config.eval_every for run in runs])
+    episodes = _steps([run.train_config.eval_episodes for run in runs])
+    return (f"*Evaluation.* Every {every} env steps the training loop runs the deterministic policy "
+            f"$\\mu(s; \\theta)$, without noise, for {episodes} episodes on a separate env; an evaluation return is "
+            f"their mean. A run's *final eval* is its last evaluation, its *last three* the mean of its last three "
+            f"(one evaluation is a noisy draw: a trained policy fails on some episodes and not on others).")
+
+
+def too_short(runs: list, name: str) -> str | None:
+    """Why the numbers of ``runs`` say nothing about ``name``, or None: a run that never updated (it did not
+    get past its warm-up) or one with fewer than three evaluations after the warm-up (a last-three score
+    would then still hold an untrained policy's return)."""
+    from .runs import trained_so_far
+    from .tables import count
+
+    idle = [run for run in runs if trained_so_far(run)[0] <= run.agent_config.learning_starts]
+    if idle:
+        return (f"{count(len(idle), 'run')} of {name} never updated: {_steps([trained_so_far(r)[0] for r in idle])} "
+                f"env steps, all within the {_steps([r.agent_config.learning_starts for r in idle])}-step warm-up. "
+                f"Its returns are those of an untrained policy and say nothing about {name}; the numbers below are "
+                f"not read.")
+    few = [run for run in runs
+           if int((np.asarray(run.evaluations["step"]) > run.agent_config.learning_starts).sum()) < 3]
+    if few:
+        return (f"{count(len(few), 'run')} of {name} {'has' if len(few) == 1 else 'have'} fewer than three "
+                f"evaluations after the warm-up: too short to tell anything about {name}; the numbers below are "
+                f"not read.")
+    return None
+
+
+def deviations_text(runs: list, source: Path) -> str:
+    """The two switches where the runs may deviate from the handout, with the values these runs used and the
+    library's default exploring actor, and where that default comes from."""
+    from .config import AGENT_CONFIGS
+
+    algo = runs[0].algo
+    warmups = sorted({run.agent_config.learning_starts for run in runs})
+    actors = sorted({run.agent_config.behavior_actor for run in runs})
+    default = AGENT_CONFIGS[algo]().behavior_actor
+    warmup = ("`learning_starts = 0`, as the handout: the actor acts and updates from $t = 1$" if warmups == [0] else
+              f"`learning_starts`, uniform-random actions without updates for the first {_steps(warmups)} steps "
+              f"(the TD3 paper's start-up; the handout acts with the actor and updates from $t = 1$)")
+    actor = " and ".join("the handout's target actor" if a == "target" else "the papers' online actor"
+                         for a in actors)
+    rule = ("the rule and its measurement are in 2.3, *Which actor explores*"
+            if exploring_actor({algo: runs}, source) is not None else
+            "chosen by a rule fixed before ten seed pairs of the reference runs, `results/README.md`")
+    return (f"Two settings can deviate from the handout, each a switch of the config: {warmup}; and "
+            f"`behavior_actor`, which actor explores (`'target'`: the handout's "
+            f"$\\mu(s_t; \\theta_{{\\text{{tar}}}})$; `'online'`: the papers' $\\mu(s_t; \\theta)$). These runs "
+            f"explore with {actor}; "
+            f"`{AGENT_CONFIGS[algo].__name__}`'s default is `'{default}'` ({rule}).")
 
 
 def hyperparameters(runs: list, meanings: bool = True):
@@ -277,7 +501,8 @@ def collapse(runs: list, rows: list[dict]) -> None:
               "the 500 states left out after a time limit")
     best = {row["seed"]: row for row in rows[:-1] if row["best_return"] is not None}
     collapsed = [seed for seed, row in best.items() if row["final_return"] < 0.5 * row["best_return"]]
-    print(f"seeds whose final evaluation is below half of their best: {len(collapsed)}/{len(best)} {collapsed}")
+    print(f"seeds whose final evaluation is below half of their best: {len(collapsed)} of {len(best)}"
+          + (f" ({seeds_text(collapsed)})" if collapsed else ""))
     for seed, row in best.items():
         print(f"  seed {seed}: best {row['best_return']:.1f} at step {row['best_step']:,}, "
               f"final {row['final_return']:.1f}")
@@ -337,7 +562,8 @@ def exploring_actor(reported: dict[str, list], source: Path, at_step: int = 300_
     """The pre-registered rule for each algorithm's exploring actor, as a table: the arm that explores with
     the online actor against the reported runs (the target actor), seed-paired on the last-three score at
     ``at_step``; the default switches to 'online' only if the paired t over ten pairs is at least 2.26.
-    The last column is the actor the reported runs themselves explored with."""
+    The last column is the actor the reported runs themselves explored with. None when no algorithm has
+    such an arm beside its runs (own runs: the section is left out)."""
     from .config import AGENT_CONFIGS
     from .tables import make_table
 
@@ -347,8 +573,7 @@ def exploring_actor(reported: dict[str, list], source: Path, at_step: int = 300_
                   if a.changed.get("behavior_actor", (None, None))[1] == "online"]
         default = AGENT_CONFIGS[algo]().behavior_actor
         used = ", ".join(sorted({f"'{r.agent_config.behavior_actor}'" for r in runs})) or "–"
-        if not online:
-            rows.append([algo.upper(), "0", "–", "–", f"no arm here yet; default '{default}'", used])
+        if not online:  # no arm beside these runs: nothing to say about the rule here
             continue
         t = online[0].paired()
         if t.n < RULE_PAIRS:
@@ -357,6 +582,8 @@ def exploring_actor(reported: dict[str, list], source: Path, at_step: int = 300_
             verdict = (f"t {'≥' if t.t >= RULE_T else '<'} {RULE_T}: "
                        + ("switch to 'online'" if t.t >= RULE_T else "stay 'target'") + f"; default '{default}'")
         rows.append([algo.upper(), str(t.n), f"{t.mean:+.1f} ± {t.std:.1f}", f"{t.t:.2f}", verdict, used])
+    if not rows:
+        return None
     return make_table(["algorithm", "pairs", "online - target: mean ± std", "paired t", "rule and default",
                        "reported runs"], rows,
                       caption=f"Per seed, the mean of the last three evaluations up to step {at_step:,}, the arm "

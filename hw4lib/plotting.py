@@ -39,6 +39,15 @@ TD3_PAPER_HOPPER: tuple[tuple[int, float, float | None], ...] = (
 """(env steps, mean return, std or None): TD3 on Hopper in Fujimoto et al. (2018),
 10 seeds, deterministic evaluation. Plotted beside TD3 runs by ``plot_evaluations(reference=True)``."""
 
+PAPER_PROTOCOL = {"eval_every": 5_000, "eval_episodes": 10}  # how the TD3 paper evaluated: every 5k steps, 10 episodes
+
+
+def paper_protocol(runs: Sequence[Run]) -> bool:
+    """Whether the TD3 paper's Hopper points can stand beside ``runs``: Hopper, evaluated as the paper did."""
+    return bool(runs) and all(run.train_config.env_id.startswith("Hopper-") and all(
+        getattr(run.train_config, k) == v for k, v in PAPER_PROTOCOL.items()) for run in runs)
+
+
 _REFERENCE_GID = "td3-paper-reference"
 _EVAL_MEAN_GID = "evaluation-mean"
 
@@ -145,7 +154,8 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
     Each step averages the seeds that have it (a shorter run drops out at its end); where the number
     of seeds changes, a dotted line marks it and the legend says how many. Call it again on the same
     ``ax`` for another group: each call takes the next color. ``reference`` marks the TD3 paper's
-    Hopper numbers within the x range, beside TD3 runs only (the points are TD3's).
+    Hopper numbers within the x range, beside TD3 runs of Hopper evaluated by the paper's protocol only
+    (``paper_protocol``; the points are TD3's).
     """
     _require(runs)
     ax = _axes(ax)
@@ -164,7 +174,8 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
                         label=f"{name}: {_band_label(summary['seeds'], confidence)}")
     for step, _ in counts[1:]:  # where seeds drop out (runs that end earlier) or join
         ax.axvline(step, color=color, ls=":", lw=1.0, gid="seed-count-change", label="_nolegend_")
-    if (reference and _algo_name(runs) == "TD3") or any(line.get_gid() == _REFERENCE_GID for line in ax.lines):
+    if (reference and _algo_name(runs) == "TD3" and paper_protocol(runs)) or any(
+            line.get_gid() == _REFERENCE_GID for line in ax.lines):
         x_max = max(float(np.max(line.get_xdata())) for line in ax.lines if line.get_gid() == _EVAL_MEAN_GID
                     and len(line.get_xdata()))
         _draw_reference(ax, x_max)

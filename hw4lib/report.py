@@ -111,8 +111,8 @@ SECTION_HEADING = {NOTEBOOKS[0]: "# Problem 1", NOTEBOOKS[1]: "# 2.2", NOTEBOOKS
 APPENDIX_INTRO = (
     "# Appendix\n\n"
     "What the answers rest on: the numerical checks of Problem 1 in full; for DDPG and TD3 the run folders, "
-    "the code of each algorithm's lines, the full configs, the critics' overestimation, the spread of late "
-    "evaluations, the ablations that chose the defaults and the peer's settings.")
+    "the code of each algorithm's lines, the full configs, the critics' overestimation and the spread of late "
+    "evaluations, and, where such runs lie beside them, the ablations that chose the defaults and the peer.")
 FRONT_LATEX = (r"Problem 1 (the proofs, then their numerical checks in brief), 2.1 the environment, 2.2 DDPG, "
                r"2.3 TD3, 3 the survey, and the collaboration and language-model statements; the appendix, from "
                r"page~\pageref{hw4-appendix} on, holds what the answers rest on.")
@@ -120,6 +120,15 @@ FRONT_LATEX = (r"Problem 1 (the proofs, then their numerical checks in brief), 2
 
 def _tags(cell) -> set[str]:
     return set(cell.get("metadata", {}).get("tags", []))
+
+
+def _markdown(cell) -> str:
+    """A cell's markdown: its source, or for a code cell that writes its text from the runs (a heading naming
+    the env, say) the first markdown it displayed; '' for neither."""
+    if cell.cell_type == "markdown":
+        return cell.source
+    shown = [o["data"]["text/markdown"] for o in cell.get("outputs", []) if "text/markdown" in o.get("data", {})]
+    return shown[0].lstrip() if cell.cell_type == "code" and shown else ""
 
 
 def combine(notebooks: dict[str, object], settings: StudentSettings):
@@ -140,8 +149,8 @@ def combine(notebooks: dict[str, object], settings: StudentSettings):
         appendix += [c for c in nb.cells if APPENDIX_TAG in _tags(c)]
         # the collaboration note goes right under the section's heading
         heading = SECTION_HEADING.get(name, "#")
-        at = next((i for i, c in enumerate(cells) if c.cell_type == "markdown" and c.source.startswith(heading)),
-                  next((i for i, c in enumerate(cells) if c.cell_type == "markdown"), 0))
+        at = next((i for i, c in enumerate(cells) if _markdown(c).startswith(heading)),
+                  next((i for i, c in enumerate(cells) if _markdown(c)), 0))
         cells.insert(at + 1, new_markdown_cell(collaboration_markdown(settings, SECTION_OF_NOTEBOOK.get(name, ()))))
         combined.cells.extend(cells)
     combined.cells.append(new_markdown_cell("# 3 Survey\n\n" + (settings.survey or placeholder("survey.answer"))))
@@ -167,19 +176,25 @@ def build_log(nb) -> list[str]:
 
 
 # ---- executing notebooks --------------------------------------------------------
-def execute_notebook(source: Path, target: Path, timeout: int = 1800):
-    """Run a notebook top to bottom in a fresh kernel, with the notebooks folder as cwd."""
+def execute_notebook(source: Path, target: Path, timeout: int = 1800, environ: dict[str, str] | None = None):
+    """Run a notebook top to bottom in a fresh kernel, with the notebooks folder as cwd and ``environ`` set
+    in the kernel's environment (the kernel inherits this process's)."""
     import nbformat
     from nbclient import NotebookClient
 
     nb = nbformat.read(source, as_version=4)
-    backend = os.environ.pop("MPLBACKEND", None)  # the kernel must keep the inline backend, or figures vanish
+    saved = {name: os.environ.get(name) for name in ("MPLBACKEND", *(environ or {}))}
+    os.environ.pop("MPLBACKEND", None)  # the kernel must keep the inline backend, or figures vanish
+    os.environ.update(environ or {})
     try:
         NotebookClient(nb, timeout=timeout, kernel_name="python3",
                        resources={"metadata": {"path": str(source.parent)}}).execute()
     finally:
-        if backend is not None:
-            os.environ["MPLBACKEND"] = backend
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
     target.parent.mkdir(parents=True, exist_ok=True)
     nbformat.write(nb, target)
     return nb
@@ -248,8 +263,9 @@ class ReportResult:
 
 def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path = ROOT / "report.toml", *,
                  show_code: bool = False, execute: bool = True, notebooks_dir: Path = ROOT / "notebooks",
-                 progress: bool = True) -> ReportResult:
-    """Execute the notebooks (or reuse ``build/executed`` with ``execute=False``), write the PDF and the .py."""
+                 progress: bool = True, runs: str | Path | None = None) -> ReportResult:
+    """Execute the notebooks (or reuse ``build/executed`` with ``execute=False``), write the PDF and the .py.
+    ``runs``: the folder of run folders the Hopper sections show (``HW4_RESULTS``; default ``results/``)."""
     import nbformat
 
     from .bundle import write_bundle
@@ -258,6 +274,14 @@ def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path
     out_dir = Path(out_dir)
     settings = read_settings(settings_path)  # a bad report.toml stops before any work
     require_tex_tools()
+    from .notebook import own_budget
+
+    own_budget()  # a bad HW4_TRAIN_STEPS, or one that is all warm-up, is one line here, not a failed cell
+    if runs is not None:
+        runs = Path(runs).resolve()  # the kernels run in notebooks/
+        if not any((runs / algo).is_dir() for algo in ("td3", "ddpg")):
+            raise UsageError(f"--runs {runs}: no td3/ or ddpg/ folder of runs there (make them with "
+                             f"`make train RUNS={runs}`)")
     executed, log = {}, []
     for name in NOTEBOOKS:
         source, target = Path(notebooks_dir) / name, out_dir / "executed" / name
@@ -265,7 +289,7 @@ def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path
             if progress:
                 print(f"executing {name} ...", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
-            nb = execute_notebook(source, target)
+            nb = execute_notebook(source, target, environ={} if runs is None else {"HW4_RESULTS": str(runs)})
             seconds = time.perf_counter() - t0
             nb.metadata["hw4lib"] = {"executed": datetime.datetime.now().isoformat(timespec="seconds"),
                                      "execution_seconds": round(seconds, 1), "build_log": build_log(nb)}

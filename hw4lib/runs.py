@@ -33,7 +33,7 @@ import torch
 
 from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, from_dict, to_dict
 from .envs import EnvSpec
-from .errors import UsageError
+from .errors import PROG, UsageError
 
 CONFIG, METADATA, EPISODES, EVALUATIONS = "config.json", "metadata.json", "episodes.csv", "evaluations.csv"
 CHECKPOINT, PREVIOUS_CHECKPOINT, FINAL = "checkpoint.pt", "checkpoint.prev.pt", "final.pt"
@@ -441,7 +441,8 @@ class RunFolder:
                 leftover.unlink()
             return
         if not overwrite:
-            raise RunFolderError(f"{self.path} already holds a run; use 'resume {self.path}' or pass --overwrite")
+            raise RunFolderError(f"{self.path} already holds a run; use '{PROG} resume {self.path}' or pass "
+                                 "--overwrite")
         for name in RUN_FILES:  # anything else the user put there stays
             (self.path / name).unlink(missing_ok=True)
 

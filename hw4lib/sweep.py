@@ -33,8 +33,10 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import socket
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Iterator, Sequence
@@ -46,7 +48,7 @@ from . import runs
 from .config import DDPGConfig, TrainConfig
 from .errors import UserFacingError
 from .grids import (GRID_PREFIX, Arm, Job, Pairing, Sweep, SweepFileError, kept_grids,  # noqa: F401
-                    load_sweep, one_arm, pairings, reference_arm, seed_dir)
+                    load_sweep, one_arm, pairings, reference_arm, seed_dir, with_settings)
 
 SWEEP_BACKENDS = ("local", "dask")
 CONNECT_TIMEOUT_S = 10           # an address where no scheduler answers is reported after this long
@@ -96,21 +98,49 @@ def status_table(sweep: Sweep) -> str:
 
 
 # ---- running --------------------------------------------------------------
+_STOPS: dict[str, threading.Event] = {}  # on a worker: the stop switch of each task, by its key (``stop_runs``)
+_STOPS_LOCK = threading.Lock()
+
+
+def _stop_switch(key: str) -> threading.Event:
+    with _STOPS_LOCK:
+        return _STOPS.setdefault(key, threading.Event())
+
+
+def stop_runs(keys: Sequence[str]) -> None:
+    """Run on every worker by a driver that was stopped (``client.run``): the tasks of ``keys`` training there
+    stop at the end of their episode with a checkpoint, as on Ctrl-C; those not started yet return at once."""
+    for key in keys:
+        _stop_switch(key).set()
+
+
 def run_job(job: Job) -> dict[str, Any]:
     """The task a worker runs: bring one run folder to its budget (see ``training.run_to_budget``)."""
-    from .training import run_to_budget
+    from .training import TrainingStopped, run_to_budget
 
     try:
         from distributed import get_worker
-        worker = str(get_worker().name)
+        worker, key = str(get_worker().name), str(get_worker().get_current_task())
     except (ImportError, ValueError):  # called outside a Dask worker
-        worker = None
-    _heap_not_mmap()
-    if not job.run_dir.parent.is_dir():  # the driver made it: this machine does not see the driver's storage
-        raise SweepError(f"{socket.gethostname()} cannot see {job.run_dir.parent}: the results root must be "
-                         f"storage every worker sees (NFS or a shared mount)")
-    run = run_to_budget(job.agent_config, job.train_config, job.run_dir, progress=False, worker=worker)
-    return {"step": run.metadata.get("step"), "status": run.metadata.get("status")}
+        worker = key = None
+    stop = threading.Event() if key is None else _stop_switch(key)
+    try:
+        if stop.is_set():  # the driver was stopped before this task started
+            return {"step": None, "status": "not run: the sweep was stopped"}
+        _heap_not_mmap()
+        if not job.run_dir.parent.is_dir():  # the driver made it: this machine does not see the driver's storage
+            raise SweepError(f"{socket.gethostname()} cannot see {job.run_dir.parent}: the results root must be "
+                             f"storage every worker sees (NFS or a shared mount)")
+        try:
+            run = run_to_budget(job.agent_config, job.train_config, job.run_dir, progress=False, worker=worker,
+                                stop=stop)
+        except TrainingStopped:  # asked by the driver (``stop_runs``): a result, not a failure
+            return {"step": runs.RunFolder(job.run_dir).metadata().get("step"), "status": "stopped"}
+        return {"step": run.metadata.get("step"), "status": run.metadata.get("status")}
+    finally:
+        if key is not None:
+            with _STOPS_LOCK:
+                _STOPS.pop(key, None)
 
 
 def _heap_not_mmap() -> None:
@@ -162,7 +192,17 @@ def connect(backend: str, scheduler: str | None, workers: int | None) -> Iterato
                          dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
                          # a failed run is reported once, by the driver, in one line: not by each worker's log too
                          silence_logs=logging.CRITICAL) as cluster, Client(cluster) as client:
+        client.run(_leave_signals_to_the_driver)
         yield client
+
+
+def _leave_signals_to_the_driver() -> None:
+    """On each local worker, in its main thread (``client.run``): Ctrl-C and SIGTERM sent to the whole process
+    group (a terminal, a batch scheduler, a shutdown) are the driver's, which stops the runs at their episode
+    ends (``_stop_at_episode_ends``); the default handlers would end a worker mid-episode, leaving its run
+    "running" in metadata.json. The cluster still ends its workers: by message, then SIGKILL."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
 
 
 def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = None, workers: int | None = None,
@@ -201,10 +241,38 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
         _keep_grid(sweep)
         futures = {client.submit(run_job, job, key=f"{job.arm}-seed{job.seed}-{uuid.uuid4().hex[:8]}",
                                  pure=False): job for job in todo}
-        failures = _watch(futures, jobs, progress)
+        try:
+            failures = _watch(futures, jobs, progress)
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM through the CLI: every run stops as a single run does
+            _stop_at_episode_ends(client, futures)
+            raise
     if failures:
         raise SweepError("; ".join(failures))
     return [job.run_dir for job in jobs]
+
+
+def _stop_at_episode_ends(client: Any, futures: dict[Any, Job]) -> None:
+    """The driver was stopped: each run still training finishes its episode and writes a checkpoint, so its
+    metadata.json says "stopped" at the step its folder shows (what ``--status`` reads), and runs not started
+    yet never start. The driver waits for them; a second Ctrl-C or SIGTERM stops at once (the workers end with
+    the cluster, and each run resumes from its last checkpoint)."""
+    going = {future: job for future, job in futures.items() if not future.done()}
+    if not going:
+        return
+    print(f"stopping: {len(going)} run(s) finish their episode and write a checkpoint (Ctrl-C or SIGTERM again "
+          f"stops at once)", file=sys.stderr)
+    keys = [future.key for future in going]
+    while True:
+        try:  # asked again each round: a worker started since (a restarted one, a late one) has not heard it
+            client.run(stop_runs, keys)
+        except Exception:  # noqa: BLE001 - a worker going away while asked; the next round asks the others
+            pass
+        if all(future.done() for future in going):
+            break
+        time.sleep(0.5)
+    for job in futures.values():
+        p = run_state(job)
+        print(f"{job.label}: {p.status} at step {p.step:,} ({job.run_dir})", file=sys.stderr)
 
 
 def _select(jobs: list[Job], only: Sequence[str]) -> list[Job]:

@@ -28,9 +28,9 @@ from . import runs
 from .runs import RunFolder
 from .agents import DDPG, make_agent
 from .buffer import ReplayBuffer
-from .config import DDPGConfig, TrainConfig, differences
+from .config import DDPGConfig, TrainConfig, check_budget, differences
 from .envs import env_spec, make_env
-from .errors import UsageError, UserFacingError
+from .errors import PROG, UsageError, UserFacingError
 from .rollout import evaluate, evaluation_seeds, numerics
 
 
@@ -42,34 +42,57 @@ class NumericalError(UserFacingError):
     """A non-finite loss, Q value or parameter; training stops, the last good checkpoint stays."""
 
 
-class TrainingStopped(KeyboardInterrupt):
-    """Ctrl-C stopped training at the end of an episode, after writing a checkpoint that ``resume`` continues
-    from exactly. A ``KeyboardInterrupt`` still, so callers that stop on Ctrl-C stop on it too."""
+class Interrupted(KeyboardInterrupt):
+    """Stopped by a signal: ``signum`` is SIGINT (Ctrl-C) or SIGTERM (``kill``, ``timeout``, a batch scheduler,
+    a shutdown), or None for a sweep driver's request. The CLI exits 128 + signum: 130 after Ctrl-C, 143 after
+    SIGTERM. A ``KeyboardInterrupt`` still, so callers that stop on Ctrl-C stop on it too."""
+
+    def __init__(self, message: str = "", signum: int | None = signal.SIGINT) -> None:
+        super().__init__(message)
+        self.signum = signum
+
+
+class TrainingStopped(Interrupted):
+    """Ctrl-C or SIGTERM (or a sweep driver's request) stopped training at the end of an episode, after writing
+    a checkpoint that ``resume`` continues from exactly; metadata.json says "stopped" at its step."""
+
+
+SIGNAL_NAMES = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
 
 
 class _StopAtEpisodeEnd:
-    """SIGINT while training: the first asks the loop to stop at the end of the current episode with a
-    checkpoint, the second stops at once (``KeyboardInterrupt``). Only in the main thread and only over
-    Python's default handler: a sweep's worker threads, or a process started with SIGINT ignored, keep theirs."""
+    """SIGINT (Ctrl-C) or SIGTERM while training, or ``request`` set by another thread (a sweep's worker, asked
+    by its driver): the first asks the loop to stop at the end of the current episode with a checkpoint; a
+    second signal stops at once (``Interrupted``). Each signal only in the main thread and only over its
+    default handler (Python's for SIGINT, the system's for SIGTERM): a sweep's worker threads, a process
+    started with the signal ignored, or a caller with a handler of its own keep theirs."""
 
-    def __init__(self) -> None:
-        self.asked = False
-        self.previous = None
+    DEFAULTS = {signal.SIGINT: signal.default_int_handler, signal.SIGTERM: signal.SIG_DFL}
+
+    def __init__(self, request: threading.Event | None = None) -> None:
+        self.signum: int | None = None  # the first signal
+        self.request = request
+        self.previous: dict = {}
+
+    @property
+    def asked(self) -> bool:
+        return self.signum is not None or (self.request is not None and self.request.is_set())
 
     def __enter__(self) -> "_StopAtEpisodeEnd":
-        if (threading.current_thread() is threading.main_thread()
-                and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
-            self.previous = signal.signal(signal.SIGINT, self._handle)
+        if threading.current_thread() is threading.main_thread():
+            for signum, default in self.DEFAULTS.items():
+                if signal.getsignal(signum) is default:
+                    self.previous[signum] = signal.signal(signum, self._handle)
         return self
 
     def _handle(self, signum: int, frame: object) -> None:
-        if self.asked:
-            raise KeyboardInterrupt
-        self.asked = True  # the loop says so: printing here could land inside a write to stderr
+        if self.signum is not None:
+            raise Interrupted(f"{SIGNAL_NAMES[signum]}: stopped at once", signum)
+        self.signum = signum  # the loop says so: printing here could land inside a write to stderr
 
     def __exit__(self, *exc: object) -> None:
-        if self.previous is not None:
-            signal.signal(signal.SIGINT, self.previous)
+        for signum, previous in self.previous.items():
+            signal.signal(signum, previous)
 
 
 @dataclass
@@ -134,6 +157,7 @@ def _device_record(device: torch.device) -> str:
 def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
           overwrite: bool = False, progress: Progress = True) -> runs.Run:
     """Train a new run into ``run_dir`` and return it loaded."""
+    check_budget(agent_config, train_config)
     folder = RunFolder(run_dir)
     spec = _checked_spec(train_config)
     with folder.lock():  # before anything is checked or replaced
@@ -142,23 +166,27 @@ def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Pa
 
 
 def run_to_budget(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
-                  progress: Progress = False, worker: str | None = None) -> runs.Run:
+                  progress: Progress = False, worker: str | None = None,
+                  stop: threading.Event | None = None) -> runs.Run:
     """Bring ``run_dir`` to ``train_config.total_steps``, whatever it holds: start it (missing or
     empty folder), continue it from its last checkpoint, extend it, or leave a finished one
     untouched. A sweep's unit of work, so running it again after any kill is always safe.
 
     It waits while another process trains the folder (an orphaned run of an earlier sweep,
     which Dask does not stop), so a run is never trained twice at once. ``worker`` names
-    where it runs, for ``ran_on`` in metadata.json.
+    where it runs, for ``ran_on`` in metadata.json. ``stop``, once set (from another thread: a
+    sweep's driver asking), stops the run at the end of its episode with a checkpoint, as Ctrl-C
+    does, raising ``TrainingStopped``.
     """
+    check_budget(agent_config, train_config)
     folder = RunFolder(run_dir)
     spec = _checked_spec(train_config)
     with folder.lock(wait=True):
         if not folder.started():
             folder.clear(overwrite=False)  # refuses a folder holding something else
-            return _start(folder, agent_config, train_config, spec, progress, worker)
+            return _start(folder, agent_config, train_config, spec, progress, worker, stop)
         check_same_settings(folder.path, agent_config, train_config)
-        return _continue(folder, train_config.total_steps, train_config.flush_denormals, progress, worker)
+        return _continue(folder, train_config.total_steps, train_config.flush_denormals, progress, worker, stop)
 
 
 def check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig) -> None:
@@ -187,10 +215,10 @@ def _checked_spec(train_config: TrainConfig):
 
 
 def _start(folder: RunFolder, agent_config: DDPGConfig, train_config: TrainConfig, spec, progress: Progress,
-           worker: str | None = None) -> runs.Run:
+           worker: str | None = None, stop: threading.Event | None = None) -> runs.Run:
     folder.write_config(agent_config, train_config, spec)
     folder.begin(train_config)
-    return _run(folder, None, progress, worker)
+    return _run(folder, None, progress, worker, stop)
 
 
 def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denormals: bool | None = None,
@@ -208,7 +236,7 @@ def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denorma
 
 
 def _continue(folder: RunFolder, total_steps: int | None, flush_denormals: bool | None, progress: Progress,
-              worker: str | None = None) -> runs.Run:
+              worker: str | None = None, stop: threading.Event | None = None) -> runs.Run:
     cfg = folder.train_config()
     new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
                   flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
@@ -235,7 +263,7 @@ def _continue(folder: RunFolder, total_steps: int | None, flush_denormals: bool 
     if checkpoint is None:  # nothing to keep: say so, a user who typed `resume` expects to go on
         why = "no checkpoint at an episode end" if folder.has_checkpoint() else "stopped before its first one"
         print(f"{folder}: no checkpoint to continue from ({why}); starting over from step 0", file=sys.stderr)
-    return _run(folder, checkpoint, progress, worker)
+    return _run(folder, checkpoint, progress, worker, stop)
 
 
 def _at_episode_end(checkpoint: dict) -> bool:
@@ -362,7 +390,8 @@ class Trainer:
         return f"episode {self.state.episode} return {last_return:.0f} eval {last_eval:.0f}"
 
 
-def _run(folder: RunFolder, resume_from: dict | None, progress: Progress, worker: str | None = None) -> runs.Run:
+def _run(folder: RunFolder, resume_from: dict | None, progress: Progress, worker: str | None = None,
+         stop: threading.Event | None = None) -> runs.Run:
     agent_config, cfg = folder.agent_config(), folder.train_config()
     device = resolve_device(cfg.device)
     from_step = resume_from["state"]["step"] if resume_from is not None else 0
@@ -377,7 +406,7 @@ def _run(folder: RunFolder, resume_from: dict | None, progress: Progress, worker
             if trainer.state.step >= cfg.total_steps:  # killed after its last checkpoint, before it was closed
                 trainer.close(save_checkpoint=False)
             else:
-                _train_to_budget(trainer, obs, progress)
+                _train_to_budget(trainer, obs, progress, stop)
     finally:
         env.close()
         eval_env.close()
@@ -407,39 +436,46 @@ def _trainer(folder: RunFolder, agent_config: DDPGConfig, cfg: TrainConfig, env:
     return trainer, obs
 
 
-def _train_to_budget(trainer: Trainer, obs: np.ndarray, progress: Progress) -> None:
-    """The loop with its progress bar and Ctrl-C handling around it; the bar closes however it ends."""
+def _train_to_budget(trainer: Trainer, obs: np.ndarray, progress: Progress,
+                     request: threading.Event | None = None) -> None:
+    """The loop with its progress bar and Ctrl-C and SIGTERM handling around it; the bar closes however it
+    ends. A stop asked for by ``request`` (a sweep's driver, which reports it) prints nothing."""
     cfg, state = trainer.cfg, trainer.state
     bar = _Bar(progress, cfg.total_steps, state.step, f"{trainer.agent_config.algo} seed {cfg.seed}")
     try:
-        with _StopAtEpisodeEnd() as stop:  # the handler is back to the caller's however the loop ends
+        with _StopAtEpisodeEnd(request) as stop:  # the handlers are back to the caller's however the loop ends
             stopped = _loop(trainer, obs, stop, bar)
-    except KeyboardInterrupt:  # a second Ctrl-C (or one over a handler of the caller's): at once
+    except KeyboardInterrupt:  # a second Ctrl-C or SIGTERM (or one over a handler of the caller's): at once
         bar.close()
         if trainer.saved_at is None:
             where = "no checkpoint yet, so 'resume' starts over from step 0"
         else:
             where = f"the steps since the checkpoint at step {trainer.saved_at} are lost; continue with: " \
-                    f"python -m hw4lib resume {trainer.folder}"
+                    f"{PROG} resume {trainer.folder}"
         print(f"stopped at once at step {state.step}; {where}", file=sys.stderr)
         raise
     finally:
         bar.close()
+    if stopped and stop.signum is None:  # asked by a sweep's driver
+        raise TrainingStopped(f"stopped at step {state.step}, asked by the sweep's driver", None)
     if stopped:
         print(f"stopped at step {state.step}, the end of episode {state.episode}, with a checkpoint; continue with: "
-              f"python -m hw4lib resume {trainer.folder}", file=sys.stderr)
-        raise TrainingStopped(f"stopped at step {state.step}")
+              f"{PROG} resume {trainer.folder}", file=sys.stderr)
+        raise TrainingStopped(f"stopped at step {state.step}", stop.signum)
     trainer.close()
 
 
 def _loop(t: Trainer, obs: np.ndarray, stop: _StopAtEpisodeEnd, bar: _Bar) -> bool:
-    """Algorithms 1 and 2, one env step per iteration. True: stopped by Ctrl-C at an episode end."""
+    """Algorithms 1 and 2, one env step per iteration. True: stopped by Ctrl-C or SIGTERM at an episode end."""
     state, cfg, told = t.state, t.cfg, False
     while state.step < cfg.total_steps:
         if stop.asked and not told:
             told = True
-            tqdm.write(f"Ctrl-C at step {state.step}: finishing episode {state.episode + 1}, then a checkpoint "
-                       f"and stop (Ctrl-C again stops at once)", file=sys.stderr)
+            if stop.signum is not None:
+                name = SIGNAL_NAMES[stop.signum]
+                again = "Ctrl-C again" if stop.signum == signal.SIGINT else "a second SIGTERM or a Ctrl-C"
+                tqdm.write(f"{name} at step {state.step}: finishing episode {state.episode + 1}, then a checkpoint "
+                           f"and stop ({again} stops at once)", file=sys.stderr)
         unit_action = t.act(obs)                                                      # act
         next_obs, reward, terminated, truncated, _ = t.env.step(t.agent.scaler.to_env(unit_action))
         t.store(obs, unit_action, reward, next_obs, terminated)                      # store

@@ -9,9 +9,11 @@ KILL_POINT is where the process dies, the N-th time it gets there:
   close             after the closing checkpoint is saved, before metadata.json says "complete"
   sigint            SIGINT (Ctrl-C) to itself at the start of an evaluation; the run goes on to its episode end
   sigint-twice      two SIGINTs there: the second stops at once
+  sigterm           SIGTERM (kill, timeout, a batch scheduler) there: the same stop as Ctrl-C
+  sigterm-twice     two SIGTERMs there: the second stops at once
 
 KILL_DRIVER_CHECKPOINT_EVERY in the environment replaces the run's checkpoint_every (200). A train or resume
-stopped by Ctrl-C exits 130, as the CLI does.
+stopped by Ctrl-C exits 130, by SIGTERM 143, as the CLI does.
 """
 
 import os
@@ -56,13 +58,14 @@ def die_at(point: str, n: int) -> None:
     elif point == "evaluation":
         real_eval = training.evaluate
         training.evaluate = lambda *a, **k: die() if hit() else real_eval(*a, **k)
-    elif point in ("sigint", "sigint-twice"):
+    elif point in ("sigint", "sigint-twice", "sigterm", "sigterm-twice"):
         real_eval = training.evaluate
+        signum = signal.SIGTERM if point.startswith("sigterm") else signal.SIGINT
 
         def evaluate(*args, **kwargs):
             if hit():
-                for _ in range(2 if point == "sigint-twice" else 1):
-                    os.kill(os.getpid(), signal.SIGINT)  # Python runs the handler before the next bytecode
+                for _ in range(2 if point.endswith("-twice") else 1):
+                    os.kill(os.getpid(), signum)  # Python runs the handler before the next bytecode
             return real_eval(*args, **kwargs)
 
         training.evaluate = evaluate
@@ -98,5 +101,5 @@ if __name__ == "__main__":
             training.train(AGENT, TRAIN, run_dir, progress=False)
         else:
             training.resume(run_dir, progress=False)
-    except KeyboardInterrupt:
-        sys.exit(130)
+    except KeyboardInterrupt as exc:
+        sys.exit(128 + (getattr(exc, "signum", None) or signal.SIGINT))

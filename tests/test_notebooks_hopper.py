@@ -60,7 +60,8 @@ def tables(outs: list[dict]) -> list[str]:
     return [o["data"]["text/latex"] for o in outs if r"\begin{tabular}" in o.get("data", {}).get("text/latex", "")]
 
 
-def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0, intervals: int = 1) -> None:
+def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0, intervals: int = 1,
+                   exploring: bool = False) -> None:
     outs = outputs(nb)
     assert not [o for o in outs if o["output_type"] == "error"]
     pngs = [o for o in outs if "image/png" in o.get("data", {})]
@@ -77,10 +78,11 @@ def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0, int
     assert "best eval return, at step" in main[1]
     assert [t for t in main if r"final eval: IQM" in t and r"[interval]" in t]
     assert len([t for t in main if "TD3 over DDPG" in t]) == (intervals == 2)
-    assert (algo == "td3") == any("online - target" in t for t in main)  # which actor explores
+    assert exploring == any("online - target" in t for t in main)  # which actor explores: only beside its arm
     assert "run folder" in log[0] and [t for t in log if "meaning" in t]
     assert [t for t in log if "critic estimate" in t] and not [t for t in main if "critic estimate" in t]
-    assert (algo == "td3") == any("in the last 100,000 env steps of each run" in t for t in log)
+    # the last 100,000 steps of each run, or all of a shorter one
+    assert (algo == "td3") == any(f"in the last {SMOKE_STEPS:,} env steps of each run" in t for t in log)
     assert len([t for t in log if "Ablation " in t]) == ablations
     assert "seeds whose final evaluation is below half of their best" in text(nb, "appendix")
     # plumbing only in the build log (outputs the PDF leaves out), never a path of this checkout
@@ -128,7 +130,7 @@ def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
         'folder = "ablations/td3-online"\noverrides = { behavior_actor = "online" }\npaired_with = "td3"\n')
 
     nb, _ = execute(NAMES["td3"], {"HW4_TRAIN_STEPS": None, "HW4_RESULTS": str(results)})
-    check_executed(nb, "td3", ablations=1)
+    check_executed(nb, "td3", ablations=1)  # the arm is short of 300,000 steps: no exploring-actor rule to read
     out = text(nb)
     (table,) = [o["data"]["text/plain"] for o in outputs(nb) if "Ablation td3-online" in o.get("data", {}).get(
         "text/plain", "")]

@@ -6,6 +6,7 @@ import csv
 import json
 import dataclasses
 import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -19,6 +20,7 @@ import pytest  # noqa: E402
 from hw4lib import TD3Config, TrainConfig, load_run, train  # noqa: E402
 from hw4lib import analysis, plotting, tables  # noqa: E402
 from hw4lib import runs as run_folders  # noqa: E402
+from hw4lib.grids import load_sweep  # noqa: E402
 from tests.helpers import assert_latex_compiles  # noqa: E402
 
 SEEDS = (3, 10)  # "seed10" sorts before "seed3" by name: load_runs must sort by seed
@@ -105,6 +107,10 @@ def test_evaluation_band_is_drawn_and_a_shorter_run_uses_the_seeds_it_has(runs) 
 
 
 def test_two_algorithms_on_one_axis_and_reference_points(runs) -> None:
+    # the TD3 paper's points stand beside Hopper runs evaluated as the paper did (every 5,000 steps, 10 episodes)
+    ax = plotting.plot_evaluations(runs, label="TD3")
+    assert not [line for line in ax.lines if line.get_gid() == "td3-paper-reference"]  # Pendulum: none
+    runs = [as_hopper(run) for run in runs]
     ax = plotting.plot_evaluations(runs[:1], label="DDPG")
     plotting.plot_evaluations(runs[1:], ax=ax, label="TD3")
     means = [line for line in ax.lines if line.get_gid() == "evaluation-mean"]
@@ -126,6 +132,11 @@ def test_two_algorithms_on_one_axis_and_reference_points(runs) -> None:
 
     fig = plotting.compare_algorithms({"DDPG": runs[:1], "TD3": runs[1:]})
     assert isinstance(fig, matplotlib.figure.Figure) and len(fig.axes) == 2
+
+
+def as_hopper(run):
+    """``run`` as if it were of Hopper-v5 under the TD3 paper's evaluation protocol (its curves unchanged)."""
+    return replace(run, train_config=replace(run.train_config, env_id="Hopper-v5", eval_every=5_000, eval_episodes=10))
 
 
 def test_training_plot_has_a_thin_line_per_seed_and_the_mean(runs, run_root) -> None:
@@ -346,7 +357,9 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
     out = capsys.readouterr().out
     assert "are of Pendulum-v1, not Hopper-v5" in out and "Training 20,000 steps per seed" in out
     ((agent, cfg, folder),) = trained
-    assert agent == found.runs[0].agent_config  # the reported runs' config, whatever the library's default
+    # sweeps/reported.toml's TD3, whatever the library's default, warming up for a fifth of the 20,000 steps
+    reported = next(arm for arm in load_sweep(notebook.REPORTED).arms if arm.name == "td3").agent_config
+    assert agent == replace(reported, learning_starts=4_000) and agent.behavior_actor == "target"
     assert (cfg.env_id, cfg.total_steps, cfg.seed, cfg.eval_every) == ("Hopper-v5", 20_000, 0, 5000)
     assert folder.parts[-3:] == ("notebook-runs", "td3", "seed0")
 

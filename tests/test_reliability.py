@@ -263,7 +263,8 @@ def test_a_folder_being_trained_is_refused_to_a_second_trainer(tmp_path):
         with pytest.raises(RunFolderError, match="being trained by another process"):
             resume(run_dir, total_steps=TrainConfig().total_steps, progress=False)
         with pytest.raises(RunFolderError, match="being trained by another process"):
-            train(DDPGConfig(hidden_sizes=(8,), batch_size=8), TrainConfig(env_id="Pendulum-v1", total_steps=50),
+            train(DDPGConfig(hidden_sizes=(8,), batch_size=8, learning_starts=10),
+                  TrainConfig(env_id="Pendulum-v1", total_steps=50),
                   run_dir, overwrite=True, progress=False)
     assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing replaced or extended
     resume(run_dir, progress=False)  # released: a finished run resumes to itself
@@ -302,8 +303,8 @@ def test_killing_a_sweep_stops_its_workers(tmp_path, sig):
         while _locked(root / "seed0") or _locked(root / "seed1"):
             assert time.monotonic() < deadline, "a worker outlived its sweep"
             time.sleep(0.2)
-        if sig == signal.SIGTERM:
-            assert proc.returncode == 130
+        if sig == signal.SIGTERM:  # its runs stopped at their episode ends (tests/test_sigterm.py): 128 + 15
+            assert proc.returncode == 143
     finally:  # whatever happened, nothing of the sweep outlives the test
         stop_group(proc)
 

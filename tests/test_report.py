@@ -58,7 +58,7 @@ def test_pdf_has_every_section_figures_and_statements(executed_notebooks, tmp_pa
     # the answers in the handout's order, then the appendix (after the contents, which end with its entry)
     body = text[text.index("Appendix", text.index("Contents")) + len("Appendix"):]
     order = ["Problem 1(a)", "Numerical checks in brief", "2.1 Environment", "How to read the numbers", "2.2 DDPG",
-             "2.3 TD3", "Which actor explores", "3 Survey", "Collaboration and use of language models", "Appendix",
+             "2.3 TD3", "3 Survey", "Collaboration and use of language models", "Appendix",
              "numerical checks in full", "2.2 DDPG: details", "Algorithm 1 in the code", "2.3 TD3: details",
              "Algorithm 2 in the code"]
     at = [body.find(heading) for heading in order]
@@ -66,6 +66,9 @@ def test_pdf_has_every_section_figures_and_statements(executed_notebooks, tmp_pa
     # no plumbing: no build timings or backends, no path of the checkout that built it
     for plumbing in ("offscreen rendering backend", "notebook executed in", "checks ran in", str(ROOT)):
         assert plumbing not in text, plumbing
+    # smoke runs: no ablation arm, no peer beside them, so no passage about either
+    for absent in ("Which actor explores", "Against a peer", "Ablations: the defaults", "no arm", "no peer"):
+        assert absent not in text, absent
     assert result.widest_overfull_pt <= 10.0, result.widest_overfull_pt
     assert result.missing_characters == []
     assert not re.search(r"\$[^$\n]{1,80}\$", text), "raw $...$ math left in the PDF"

@@ -13,6 +13,7 @@ import torch
 
 from hw4lib import TD3Config, TrainConfig, runs, train, training
 from hw4lib.runs import RunFolder
+from tests.conftest import SMOKE_ENV
 from tests.helpers import assert_same_run
 from tests.test_reliability import drive, straight  # noqa: F401  (straight: the uninterrupted run, a fixture)
 
@@ -153,15 +154,18 @@ def test_the_notebook_trains_the_configuration_its_section_reports(executed_note
     from tests.test_notebooks_hopper import ROOT, text
 
     nb = executed_notebooks[1]["03_td3_hopper.ipynb"][0]
-    fresh, reported = RunFolder(ROOT / "build" / "notebook-runs" / "td3" / "seed0"), RunFolder(ROOT / "results" / "td3" / "seed0")
-    assert fresh.agent_config() == reported.agent_config()  # the handout's exploring actor, as results/td3
+    fresh = RunFolder(ROOT / "build" / "notebook-runs" / "td3" / "seed0")
+    reported = RunFolder(ROOT / "results" / "td3" / "seed0")
+    # the handout's exploring actor, as results/td3; the warm-up a fifth of the smoke budget (notebook.own_budget)
+    smoke = int(SMOKE_ENV["HW4_TRAIN_STEPS"])
+    assert fresh.agent_config() == replace(reported.agent_config(), learning_starts=smoke // 5)
 
     def loop(folder):  # all but seed, steps and evaluation spacing
         return replace(folder.train_config(), seed=0, total_steps=1, eval_every=1)
 
     assert loop(fresh) == loop(reported)
-    assert "training TD3 as results/td3 was trained: behavior_actor='target' (the library's default: 'online')" \
-        in text(nb)
+    assert (f"training TD3: 1 seed x {smoke:,} steps of Hopper-v5 ({smoke // 5:,} of warm-up), evaluation every "
+            f"{smoke // 4:,} steps, with the settings of sweeps/reported.toml") in text(nb)
 
 
 def test_each_exploring_actor_default_is_the_one_its_registered_rule_chose():
