@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]  # the checkout
 REPORTED = ROOT / "sweeps" / "reported.toml"  # the reported groups' settings, declared once
 DEFAULT_STEPS = 20_000  # what a notebook trains when there are no runs: far too few for Hopper to learn
-WARMUP_SHARE = 5  # an own budget below 5 x the reported warm-up warms up for a fifth of it (own_budget)
+WARMUP_SHARE = 5  # an own budget warms up for at most a fifth of its steps (own_budget), so it always updates
 
 
 class Listing(str):
@@ -75,8 +75,8 @@ class Setup:
 
 def runs_env() -> str | None:
     """The env of the runs the sections would load (``HW4_RESULTS``, default ``results/``), read from their
-    config.json alone (nothing imported): Hopper-v5 where they hold it, else their one env; None for none or
-    several. So ``make report RUNS=DIR`` shows DIR's env without ``HW4_ENV``."""
+    config.json alone (no env is made, so MuJoCo is not imported yet): Hopper-v5 where they hold it, else
+    their one env; None for none or several. So ``make report RUNS=DIR`` shows DIR's env without ``HW4_ENV``."""
     from .errors import UsageError
     from .runs import RunFolder
 
@@ -131,12 +131,13 @@ def environment_text(env_id: str) -> str:
     env = gym.make(env_id)
     try:
         obs, act, limit = _box(env.observation_space), _box(env.action_space), env.spec.max_episode_steps
+        n_obs, n_act = env.observation_space.shape[0], env.action_space.shape[0]
     finally:
         env.close()
-    if env_id.startswith("Hopper-"):
-        what = (f"`{env_id}` from Gymnasium (MuJoCo): 11 real-valued observations (height, joint angles, "
-                f"velocities), 3 torques in $[-1, 1]$, a reward per step of a healthy bonus plus the forward velocity "
-                f"minus a control cost in $\\|a\\|^2$. An episode *terminates* when the hopper falls (height, torso "
+    if env_id.startswith("Hopper-"):  # the spaces' sizes from the env, what they mean from Hopper's docs
+        what = (f"`{env_id}` from Gymnasium (MuJoCo): {n_obs} real-valued observations (height, joint angles, "
+                f"velocities), {n_act} torques, {act.split(', ', 1)[1]}, a reward per step of a healthy bonus plus "
+                f"the forward velocity minus a control cost in $\\|a\\|^2$. An episode *terminates* when the hopper falls (height, torso "
                 f"angle or a state out of range) and is *truncated* after {limit:,} steps; printed below from the "
                 f"env itself.")
         why = "the hopper did not fall, time ran out"
