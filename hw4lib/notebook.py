@@ -137,9 +137,9 @@ def environment_text(env_id: str) -> str:
     if env_id.startswith("Hopper-"):  # the spaces' sizes from the env, what they mean from Hopper's docs
         what = (f"`{env_id}` from Gymnasium (MuJoCo): {n_obs} real-valued observations (height, joint angles, "
                 f"velocities), {n_act} torques, {act.split(', ', 1)[1]}, a reward per step of a healthy bonus plus "
-                f"the forward velocity minus a control cost in $\\|a\\|^2$. An episode *terminates* when the hopper falls (height, torso "
-                f"angle or a state out of range) and is *truncated* after {limit:,} steps; printed below from the "
-                f"env itself.")
+                f"the forward velocity minus a control cost in $\\|a\\|^2$. An episode *terminates* when the hopper "
+                f"falls (height, torso angle or a state out of range) and is *truncated* after {limit:,} steps; "
+                f"printed below from the env itself.")
         why = "the hopper did not fall, time ran out"
     else:
         what = (f"`{env_id}` from Gymnasium, the env these runs are of: the observation is {obs}, the action "
