@@ -18,7 +18,7 @@ from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 # build tooling and package glue stay out; everything a student wrote for the homework goes in
-EXCLUDED = {"__init__", "__main__", "bundle", "report"}
+EXCLUDED = {"__init__", "__main__", "bundle", "report", "webpage"}
 # the submission is code a grader reads: an embedded blob (base64 data, a pickled model) is refused
 BLOB = re.compile(r"[A-Za-z0-9+/]{200,}={0,2}")
 # the lines the single-file .py says otherwise, each found exactly once: its usage lines and hints name the

@@ -61,6 +61,13 @@ def _overrides(args: argparse.Namespace, cls: type) -> dict:
             if getattr(args, name, None) is not None}
 
 
+def _add_tensorboard_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--tensorboard", choices=["auto", "on", "off"], default="auto",
+                        help="write the training curves as TensorBoard event files into each run folder's events/ "
+                             "(tensorboard --logdir runs shows them live): auto, where the tensorboard package is "
+                             "installed; on, refused without it; off (default: auto)")
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors: ``error: <what> (see <prog> --help)``, exit status 2."""
 
@@ -89,6 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=2, help="parallel processes for --seeds (default: 2)")
     p.add_argument("--resume", action="store_true",
                    help="with --seeds: continue seeds that have a checkpoint, keep finished ones, start the rest")
+    _add_tensorboard_flag(p)
     _add_config_flags(p, TrainConfig)
     _add_config_flags(p, TD3Config)  # TD3Config holds every DDPGConfig field too
 
@@ -112,6 +120,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=list(DEVICES), default=None,
                    help="where the runs train, in place of the file's [train] device (default: cpu)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars; a line as each run finishes")
+    _add_tensorboard_flag(p)
     own = p.add_argument_group(
         "the file's settings, replaced", "Train the file's arms with other settings, e.g. your own runs of the "
         "reported groups: sweep sweeps/reported.toml --root my-runs --total-steps 100000 --seeds 0 1 2. The copy "
@@ -135,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flush-denormals", type=_boolean, default=None, metavar="{true,false}",
                    help="switch subnormal flushing for the rest of an unfinished run (default: the run's own)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_tensorboard_flag(p)
 
     p = sub.add_parser("evaluate", help="deterministic returns of a trained run",
                        description="Roll out μ(s; θ) without exploration noise and print mean ± std return.")
@@ -324,7 +334,8 @@ def _train(args: argparse.Namespace) -> None:
     if args.resume:
         raise UsageError(f"--resume goes with --seeds; for one run use: {PROG} resume RUN_DIR")
     run_dir = args.run_dir or Path("runs") / f"{args.algo}-{env_name}-seed{train_config.seed}"
-    run = train(agent_config, train_config, run_dir, overwrite=args.overwrite, progress=not args.no_progress)
+    run = train(agent_config, train_config, run_dir, overwrite=args.overwrite, progress=not args.no_progress,
+                tensorboard=args.tensorboard)
     _print_summary(run)
 
 
@@ -335,7 +346,8 @@ def _train_seeds(args: argparse.Namespace, agent_config: DDPGConfig, train_confi
         raise UsageError(f"--workers must be a positive integer, got {args.workers}")
     with _sigterm_as_interrupt("continue with the same command" + ("" if args.resume else " and --resume")):
         done = sweep.train_seeds(agent_config, train_config, args.seeds, root, workers=args.workers,
-                                 overwrite=args.overwrite, resume=args.resume, progress=not args.no_progress)
+                                 overwrite=args.overwrite, resume=args.resume, progress=not args.no_progress,
+                                 tensorboard=args.tensorboard)
     for run_dir in done:
         _print_summary(runs.load_run(run_dir))
 
@@ -358,7 +370,7 @@ def _sweep(args: argparse.Namespace) -> None:
         return
     with _sigterm_as_interrupt():
         sweep.run_sweep(grid, backend=args.backend, scheduler=args.scheduler, workers=args.workers,
-                        progress=not args.no_progress, only=args.only)
+                        progress=not args.no_progress, only=args.only, tensorboard=args.tensorboard)
     print(sweep.status_table(grid))
 
 
@@ -458,12 +470,13 @@ def _complete_line(run_dir: Path, total_steps: int | None) -> str | None:
 
 
 def _resume(args: argparse.Namespace) -> None:
-    from .training import resume
+    from .training import resume, tensorboard_events
 
+    tensorboard_events(args.tensorboard)  # "on" without the package: refused before anything else is said
     if line := _complete_line(args.run_dir, args.total_steps):
         print(line, file=sys.stderr)
     _print_summary(resume(args.run_dir, total_steps=args.total_steps, flush_denormals=args.flush_denormals,
-                          progress=not args.no_progress))
+                          progress=not args.no_progress, tensorboard=args.tensorboard))
 
 
 COMMANDS = {"train": _train, "sweep": _sweep, "resume": _resume, "evaluate": _evaluate, "render": _render,

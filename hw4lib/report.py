@@ -9,8 +9,9 @@ from ``report.toml``), then the appendix: every notebook cell tagged ``appendix`
 overestimation measurements, spread tables, ablations), in notebook order. nbconvert's
 LaTeX exporter and xelatex typeset it. Cells tagged ``build-log`` (rendering
 backends, timings) keep their outputs in the executed notebooks and in
-``build/hw4_report.log``, never in the PDF. ``bundle.write_bundle`` writes the
-single-file code.
+``build/hw4_report.log``, never in the PDF. ``webpage.write_webpage`` writes the same
+combined notebook as ``build/hw4_report.html``, its videos playing, offline. ``bundle.write_bundle``
+writes the single-file code.
 """
 
 from __future__ import annotations
@@ -216,16 +217,22 @@ def require_tex_tools() -> None:
                                "install with: sudo make system-deps")
 
 
+def cell_filters():
+    """What the report leaves out, the PDF and the web page alike: cells tagged ``remove-cell``, inputs tagged
+    ``hide-input`` and the outputs of ``build-log`` cells."""
+    from nbconvert.preprocessors import TagRemovePreprocessor
+
+    return TagRemovePreprocessor(remove_input_tags={"hide-input"}, remove_cell_tags={"remove-cell"},
+                                 remove_all_outputs_tags={BUILD_LOG_TAG})
+
+
 def notebook_to_latex(nb, show_code: bool) -> tuple[str, dict]:
     from nbconvert import LatexExporter
-    from nbconvert.preprocessors import TagRemovePreprocessor
 
     exporter = LatexExporter(template_name="hw4report", extra_template_basedirs=[str(TEMPLATES)])
     exporter.exclude_input = not show_code
     exporter.exclude_input_prompt = exporter.exclude_output_prompt = True
-    tags = TagRemovePreprocessor(remove_input_tags={"hide-input"}, remove_cell_tags={"remove-cell"},
-                                 remove_all_outputs_tags={BUILD_LOG_TAG})
-    exporter.register_preprocessor(tags, enabled=True)
+    exporter.register_preprocessor(cell_filters(), enabled=True)
     return exporter.from_notebook_node(nb, resources={"metadata": {"name": "hw4_report"}})
 
 
@@ -259,12 +266,29 @@ class ReportResult:
     missing_characters: list[str]
     overfull_boxes: int
     widest_overfull_pt: float = 0.0
+    html: Path | None = None
+
+
+def write_html(nb, out_html: Path, show_code: bool) -> tuple[Path | None, str]:
+    """The web page of the same combined notebook (``hw4lib.webpage``), and its line for the build log. Without
+    MathJax here (``libjs-mathjax``) no page, and the line says why: the PDF is the submission, the page is not."""
+    from .webpage import missing_mathjax, write_webpage
+
+    why = missing_mathjax()
+    if why:
+        out_html.unlink(missing_ok=True)  # never leave a page of an earlier build beside this PDF
+        shutil.rmtree(out_html.with_name(f"{out_html.stem}_files"), ignore_errors=True)
+        return None, f"{out_html.name}: not written: {why}"
+    page = write_webpage(nb, out_html, show_code=show_code)
+    return page.html, (f"{out_html.name}: {len(page.videos)} video(s) in {page.files.name}/videos, MathJax "
+                       f"({page.mathjax_files} files) in {page.files.name}/mathjax; opens from disk, no network")
 
 
 def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path = ROOT / "report.toml", *,
                  show_code: bool = False, execute: bool = True, notebooks_dir: Path = ROOT / "notebooks",
                  progress: bool = True, runs: str | Path | None = None) -> ReportResult:
-    """Execute the notebooks (or reuse ``build/executed`` with ``execute=False``), write the PDF and the .py.
+    """Execute the notebooks (or reuse ``build/executed`` with ``execute=False``), write the PDF, the web page and
+    the .py.
     ``runs``: the folder of run folders the Hopper sections show (``HW4_RESULTS``; default ``results/``)."""
     import nbformat
 
@@ -302,17 +326,20 @@ def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path
         meta = executed[name].metadata.get("hw4lib", {})
         log.append(f"{name}: executed {meta.get('executed', '?')} in {meta.get('execution_seconds', '?')} s")
         log += [f"  {line}" for line in build_log(executed[name])]
-    tex, resources = notebook_to_latex(combine(executed, settings), show_code)
+    combined = combine(executed, settings)
+    tex, resources = notebook_to_latex(combined, show_code)
     pdf = out_dir / "hw4_report.pdf"
     if progress:
         print("typesetting the PDF ...", file=sys.stderr, flush=True)
     checks = typeset(tex, resources, pdf)
+    html, html_line = write_html(combined, out_dir / "hw4_report.html", show_code)
     code = write_bundle(out_dir / "hw4_submission.py")
     seconds = time.perf_counter() - started
     log.append(f"{pdf.name}: {checks['overfull_boxes']} overfull box(es), the widest "
                f"{checks['widest_overfull_pt']} pt; "
                f"missing characters: {', '.join(checks['missing_characters']) or 'none'}; built in {seconds:.0f} s")
+    log.append(html_line)
     (out_dir / "hw4_report.log").write_text("\n".join(log) + "\n")
     if progress:
         print("\n".join(log), file=sys.stderr, flush=True)
-    return ReportResult(pdf=pdf, code=code, seconds=seconds, **checks)
+    return ReportResult(pdf=pdf, code=code, seconds=seconds, html=html, **checks)

@@ -9,6 +9,7 @@ one. A run folder holds (names and columns are a public contract, see docs/archi
 * ``evaluations.csv``  step, mean_return, std_return, returns, wall_time  (deterministic)
 * ``checkpoint.pt``    everything needed to resume exactly (``checkpoint.prev.pt``: the one before)
 * ``final.pt``         online actor and critic weights after the last step
+* ``events/``          TensorBoard event files of the training curves (optional; nothing here reads them)
 
 Every file is written atomically (temporary file, fsync, rename), so a killed
 process leaves either the old file or the new one, never half of one.
@@ -38,6 +39,8 @@ from .errors import PROG, UsageError
 CONFIG, METADATA, EPISODES, EVALUATIONS = "config.json", "metadata.json", "episodes.csv", "evaluations.csv"
 CHECKPOINT, PREVIOUS_CHECKPOINT, FINAL = "checkpoint.pt", "checkpoint.prev.pt", "final.pt"
 RUN_FILES = (CONFIG, METADATA, EPISODES, EVALUATIONS, CHECKPOINT, PREVIOUS_CHECKPOINT, FINAL)
+# a folder: one TensorBoard event file per stretch of training, named events.out.tfevents.<seconds>.<host>.<pid>.<n>
+EVENTS, EVENT_FILE_PREFIX = "events", "events.out.tfevents."
 EPISODE_COLUMNS = ("episode", "step", "return", "length", "wall_time")
 EVALUATION_COLUMNS = ("step", "mean_return", "std_return", "returns", "wall_time")
 FORMAT_VERSION = 1
@@ -445,6 +448,8 @@ class RunFolder:
                                  "--overwrite")
         for name in RUN_FILES:  # anything else the user put there stays
             (self.path / name).unlink(missing_ok=True)
+        for path in self.event_files():  # the old run's curves, which the new one's would mix with
+            path.unlink()
 
     # ---- config ---------------------------------------------------------------
     def write_config(self, agent_config: DDPGConfig, train_config: TrainConfig, spec: EnvSpec,
@@ -553,6 +558,23 @@ class RunFolder:
 
     def append_evaluation(self, row: tuple) -> None:
         append_csv_row(self.path / EVALUATIONS, EVALUATION_COLUMNS, row)
+
+    # ---- TensorBoard events ----------------------------------------------------------
+    def events_dir(self) -> Path:
+        """Where training writes its TensorBoard event files, read by ``tensorboard --logdir`` alone: the CSVs
+        stay the record that hw4lib reads."""
+        return self.path / EVENTS
+
+    def event_files(self) -> list[Path]:
+        """The event files in ``events/``, oldest first (the order TensorBoard reads them in)."""
+        folder = self.events_dir()
+        return sorted(p for p in folder.iterdir() if p.name.startswith(EVENT_FILE_PREFIX)) if folder.is_dir() else []
+
+    def newest_events_second(self) -> int:
+        """The second (Unix time) the newest event file was created in, from its name; 0 if there is none."""
+        seconds = [int(part) for p in self.event_files()
+                   if (part := p.name[len(EVENT_FILE_PREFIX):].split(".", 1)[0]).isdigit()]
+        return max(seconds, default=0)
 
     # ---- checkpoints and weights ---------------------------------------------------
     def save_checkpoint(self, state: dict[str, Any]) -> None:

@@ -60,9 +60,13 @@ class SweepError(UserFacingError):
 
 
 def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: Sequence[int], root: str | Path, *,
-                workers: int = 2, overwrite: bool = False, resume: bool = False, progress: bool = True) -> list[Path]:
+                workers: int = 2, overwrite: bool = False, resume: bool = False, progress: bool = True,
+                tensorboard: str = "auto") -> list[Path]:
     """``train --seeds``: one arm, seed ``S`` in ``root/seed<S>``, ``workers`` at a time on the local backend.
     Without ``resume`` a folder holding a run is refused (with ``overwrite``: emptied) before anything starts."""
+    from .training import tensorboard_events
+
+    tensorboard_events(tensorboard)  # "on" without the package: refused before anything is emptied
     grid = one_arm(agent_config, train_config, seeds, root)
     if not resume:
         for job in grid.jobs():
@@ -72,7 +76,7 @@ def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: Sequ
                     folder.clear(overwrite=False)  # raises the usual one-line error
                 with folder.lock():
                     folder.clear(overwrite=True)
-    return run_sweep(grid, workers=workers, progress=progress)
+    return run_sweep(grid, workers=workers, progress=progress, tensorboard=tensorboard)
 
 
 # ---- the state of a run, read from its folder --------------------------------
@@ -114,8 +118,9 @@ def stop_runs(keys: Sequence[str]) -> None:
         _stop_switch(key).set()
 
 
-def run_job(job: Job) -> dict[str, Any]:
-    """The task a worker runs: bring one run folder to its budget (see ``training.run_to_budget``)."""
+def run_job(job: Job, tensorboard: str = "auto") -> dict[str, Any]:
+    """The task a worker runs: bring one run folder to its budget (see ``training.run_to_budget``), writing its
+    TensorBoard events as ``tensorboard`` says ("auto": where this worker has the package)."""
     from .training import TrainingStopped, run_to_budget
 
     try:
@@ -133,7 +138,7 @@ def run_job(job: Job) -> dict[str, Any]:
                              f"storage every worker sees (NFS or a shared mount)")
         try:
             run = run_to_budget(job.agent_config, job.train_config, job.run_dir, progress=False, worker=worker,
-                                stop=stop)
+                                stop=stop, tensorboard=tensorboard)
         except TrainingStopped:  # asked by the driver (``stop_runs``): a result, not a failure
             return {"step": runs.RunFolder(job.run_dir).metadata().get("step"), "status": "stopped"}
         return {"step": run.metadata.get("step"), "status": run.metadata.get("status")}
@@ -206,16 +211,18 @@ def _leave_signals_to_the_driver() -> None:
 
 
 def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = None, workers: int | None = None,
-              progress: bool = True, only: Sequence[str] = ()) -> list[Path]:
+              progress: bool = True, only: Sequence[str] = (), tensorboard: str = "auto") -> list[Path]:
     """Train every run of ``sweep`` not yet finished; returns the run folders.
 
     Finished runs are left untouched, stopped ones continue from their last checkpoint, and a
     folder still held by another process (an orphaned run of an earlier sweep) is waited for.
     ``only`` picks cells as ``ARM`` or ``ARM:SEED``. Raises ``SweepError`` naming every run that
-    failed, after the others have finished.
+    failed, after the others have finished. ``tensorboard``: each run's TensorBoard events ("auto", "on", "off";
+    see ``training.tensorboard_events``), "on" refused here where the package is missing.
     """
-    from .training import check_same_settings
+    from .training import check_same_settings, tensorboard_events
 
+    tensorboard_events(tensorboard)
     jobs = _select(sweep.jobs(), only)
     todo = []
     for job in jobs:  # everything a run folder could refuse is asked here, before anything is written
@@ -239,7 +246,7 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
             print(f"the scheduler at {client.scheduler.address} has no workers yet; the runs start as they "
                   f"connect", file=sys.stderr)
         _keep_grid(sweep)
-        futures = {client.submit(run_job, job, key=f"{job.arm}-seed{job.seed}-{uuid.uuid4().hex[:8]}",
+        futures = {client.submit(run_job, job, tensorboard, key=f"{job.arm}-seed{job.seed}-{uuid.uuid4().hex[:8]}",
                                  pure=False): job for job in todo}
         try:
             failures = _watch(futures, jobs, progress)

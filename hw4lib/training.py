@@ -155,19 +155,21 @@ def _device_record(device: torch.device) -> str:
 
 # ---- starting, continuing, extending -------------------------------------------
 def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
-          overwrite: bool = False, progress: Progress = True) -> runs.Run:
-    """Train a new run into ``run_dir`` and return it loaded."""
+          overwrite: bool = False, progress: Progress = True, tensorboard: str = "auto") -> runs.Run:
+    """Train a new run into ``run_dir`` and return it loaded. ``tensorboard``: write its curves as TensorBoard
+    events too (``tensorboard_events``: "auto", "on" or "off")."""
     check_budget(agent_config, train_config)
+    events = tensorboard_events(tensorboard)
     folder = RunFolder(run_dir)
     spec = _checked_spec(train_config)
     with folder.lock():  # before anything is checked or replaced
         folder.clear(overwrite)
-        return _start(folder, agent_config, train_config, spec, progress)
+        return _start(folder, agent_config, train_config, spec, progress, events=events)
 
 
 def run_to_budget(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
                   progress: Progress = False, worker: str | None = None,
-                  stop: threading.Event | None = None) -> runs.Run:
+                  stop: threading.Event | None = None, tensorboard: str = "auto") -> runs.Run:
     """Bring ``run_dir`` to ``train_config.total_steps``, whatever it holds: start it (missing or
     empty folder), continue it from its last checkpoint, extend it, or leave a finished one
     untouched. A sweep's unit of work, so running it again after any kill is always safe.
@@ -176,17 +178,19 @@ def run_to_budget(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: 
     which Dask does not stop), so a run is never trained twice at once. ``worker`` names
     where it runs, for ``ran_on`` in metadata.json. ``stop``, once set (from another thread: a
     sweep's driver asking), stops the run at the end of its episode with a checkpoint, as Ctrl-C
-    does, raising ``TrainingStopped``.
+    does, raising ``TrainingStopped``. ``tensorboard``: as for ``train``.
     """
     check_budget(agent_config, train_config)
+    events = tensorboard_events(tensorboard)
     folder = RunFolder(run_dir)
     spec = _checked_spec(train_config)
     with folder.lock(wait=True):
         if not folder.started():
             folder.clear(overwrite=False)  # refuses a folder holding something else
-            return _start(folder, agent_config, train_config, spec, progress, worker, stop)
+            return _start(folder, agent_config, train_config, spec, progress, worker, stop, events)
         check_same_settings(folder.path, agent_config, train_config)
-        return _continue(folder, train_config.total_steps, train_config.flush_denormals, progress, worker, stop)
+        return _continue(folder, train_config.total_steps, train_config.flush_denormals, progress, worker, stop,
+                         events)
 
 
 def check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig) -> None:
@@ -215,28 +219,30 @@ def _checked_spec(train_config: TrainConfig):
 
 
 def _start(folder: RunFolder, agent_config: DDPGConfig, train_config: TrainConfig, spec, progress: Progress,
-           worker: str | None = None, stop: threading.Event | None = None) -> runs.Run:
+           worker: str | None = None, stop: threading.Event | None = None, events: bool = False) -> runs.Run:
     folder.write_config(agent_config, train_config, spec)
     folder.begin(train_config)
-    return _run(folder, None, progress, worker, stop)
+    return _run(folder, None, progress, worker, stop, events)
 
 
 def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denormals: bool | None = None,
-           progress: Progress = True) -> runs.Run:
+           progress: Progress = True, tensorboard: str = "auto") -> runs.Run:
     """Continue a stopped run from its last checkpoint to its ``total_steps``.
 
     A larger ``total_steps`` extends a run, finished or not; the result is identical
     to a run trained to that budget from the start. ``flush_denormals`` switches the
-    subnormal flushing for the rest of an unfinished run (recorded in its metadata).
+    subnormal flushing for the rest of an unfinished run (recorded in its metadata). ``tensorboard``: as for
+    ``train``; the events a stopped or killed stretch wrote past the checkpoint are purged.
     """
+    events = tensorboard_events(tensorboard)
     folder = RunFolder(run_dir)
     folder.train_config()  # a clear error for a missing or foreign folder, before it is locked
     with folder.lock():
-        return _continue(folder, total_steps, flush_denormals, progress)
+        return _continue(folder, total_steps, flush_denormals, progress, events=events)
 
 
 def _continue(folder: RunFolder, total_steps: int | None, flush_denormals: bool | None, progress: Progress,
-              worker: str | None = None, stop: threading.Event | None = None) -> runs.Run:
+              worker: str | None = None, stop: threading.Event | None = None, events: bool = False) -> runs.Run:
     cfg = folder.train_config()
     new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
                   flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
@@ -263,7 +269,7 @@ def _continue(folder: RunFolder, total_steps: int | None, flush_denormals: bool 
     if checkpoint is None:  # nothing to keep: say so, a user who typed `resume` expects to go on
         why = "no checkpoint at an episode end" if folder.has_checkpoint() else "stopped before its first one"
         print(f"{folder}: no checkpoint to continue from ({why}); starting over from step 0", file=sys.stderr)
-    return _run(folder, checkpoint, progress, worker, stop)
+    return _run(folder, checkpoint, progress, worker, stop, events)
 
 
 def _at_episode_end(checkpoint: dict) -> bool:
@@ -279,6 +285,101 @@ def _check_device(folder: RunFolder, device: torch.device) -> None:
         raise runs.RunFolderError(f"{folder} started on {started_on} and would continue on "
                                   f"{_device_record(device)}; a run resumes only on the device type it started "
                                   f"on (--device {'cpu' if started_on == 'cpu' else 'cuda'})")
+
+
+# ---- live curves: TensorBoard events beside the CSVs -------------------------------
+TENSORBOARD = ("auto", "on", "off")
+UPDATE_TAGS = {"critic_loss": "update/critic_loss", "actor_loss": "update/actor_loss", "q": "update/mean_q"}
+
+
+def _summary_writer() -> type | None:
+    """torch's ``SummaryWriter``, or None where the ``tensorboard`` package (an optional extra) is not installed."""
+    try:
+        import tensorboard  # noqa: F401  (torch.utils.tensorboard needs it: asked first, so its absence shows)
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        return None
+    return SummaryWriter
+
+
+def tensorboard_events(switch: str = "auto") -> bool:
+    """Whether training writes TensorBoard events: "auto" where ``tensorboard`` is installed, "on" (refused in one
+    line where it is not), "off" never. A logging switch: it changes no number of the run, so no config holds it."""
+    if switch not in TENSORBOARD:
+        raise UsageError(f"tensorboard must be one of {', '.join(TENSORBOARD)}, got {switch!r}")
+    if switch == "off":
+        return False
+    if _summary_writer() is not None:
+        return True
+    if switch == "on":
+        raise UsageError("--tensorboard on, but the tensorboard package is not installed here: pip install "
+                         "'tensorboard>=2.15' (the extra: pip install -e '.[tensorboard]'), or use --tensorboard "
+                         "auto or off")
+    return False
+
+
+class LiveCurves:
+    """The run's scalars as TensorBoard event files in its ``events/`` folder, for ``tensorboard --logdir`` while it
+    trains; the CSVs stay the record that everything else reads. At each training episode's end, at its env step:
+    ``train/episode_return`` and ``train/episode_length`` (its episodes.csv row), ``time/steps_per_second`` (env
+    steps over wall time since the episode end before, from the same rows: evaluations and checkpoints included),
+    and the means over the episode's updates of ``update/critic_loss``, ``update/actor_loss`` (the updates that
+    stepped the actor) and ``update/mean_q``; at each evaluation ``eval/mean_return`` and ``eval/std_return`` (its
+    evaluations.csv row). A stretch continued from a checkpoint at step S opens its event file with TensorBoard's
+    purge at S + 1: the reader drops what a stopped or killed stretch wrote past the checkpoint, so no step appears
+    twice. Events go to disk from a background thread, every 10 s and before each checkpoint; nothing here touches
+    a generator or a computed value. Without a writer (switched off) every call does nothing."""
+
+    def __init__(self, writer=None) -> None:
+        self.writer = writer
+        self.sums: dict[str, float] = {}
+        self.counts: dict[str, int] = {}
+
+    @classmethod
+    def open(cls, folder: RunFolder, from_step: int) -> "LiveCurves":
+        # TensorBoard reads a folder's event files in name order, and a name starts with the second it was made
+        # in: a new file made in the newest one's second could sort before it, and its purge be read too early
+        newest, deadline = folder.newest_events_second(), time.monotonic() + 2.0
+        while int(time.time()) <= newest and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return cls(_summary_writer()(str(folder.events_dir()), purge_step=from_step + 1, flush_secs=10))
+
+    def update(self, info: dict[str, float]) -> None:
+        if self.writer is not None:
+            for key, value in info.items():
+                self.sums[key] = self.sums.get(key, 0.0) + value
+                self.counts[key] = self.counts.get(key, 0) + 1
+
+    def episode(self, rows: list[tuple]) -> None:
+        """A training episode ended: its row is the last of ``rows`` (episodes.csv's)."""
+        if self.writer is None:
+            return
+        _, step, episode_return, length, wall = rows[-1]
+        before_step, before_wall = (rows[-2][1], rows[-2][4]) if len(rows) > 1 else (0, 0.0)
+        self.writer.add_scalar("train/episode_return", episode_return, step)
+        self.writer.add_scalar("train/episode_length", length, step)
+        if wall > before_wall:
+            self.writer.add_scalar("time/steps_per_second", (step - before_step) / (wall - before_wall), step)
+        for key, tag in UPDATE_TAGS.items():
+            if self.counts.get(key):
+                self.writer.add_scalar(tag, self.sums[key] / self.counts[key], step)
+        self.sums.clear()
+        self.counts.clear()
+
+    def evaluation(self, row: tuple) -> None:
+        if self.writer is not None:
+            step, mean_return, std_return = row[:3]
+            self.writer.add_scalar("eval/mean_return", mean_return, step)
+            self.writer.add_scalar("eval/std_return", std_return, step)
+
+    def flush(self) -> None:
+        """Every event so far on disk: before a checkpoint, so a kill after it loses none at or before its step."""
+        if self.writer is not None:
+            self.writer.flush()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
 
 
 # ---- the loop --------------------------------------------------------------------
@@ -321,6 +422,7 @@ class Trainer:
     clock: float = field(default_factory=time.perf_counter)  # wall time counts from here
     episode_return: float = 0.0
     episode_length: int = 0
+    curves: LiveCurves = field(default_factory=LiveCurves)  # TensorBoard events, when switched on
 
     def wall(self) -> float:
         return self.state.wall_time + time.perf_counter() - self.clock
@@ -341,6 +443,7 @@ class Trainer:
     def update(self) -> None:
         info = self.agent.update(self.buffer.sample(self.agent_config.batch_size))
         _check_update(self.agent, info, self.state.step, self.folder)
+        self.curves.update(info)
 
     def evaluate(self) -> None:
         returns = evaluate(self.agent, self.eval_env, self.eval_seeds)
@@ -348,6 +451,7 @@ class Trainer:
                round(self.wall(), 3))
         self.state.evaluations.append(row)
         self.folder.append_evaluation(row)
+        self.curves.evaluation(row)
 
     def end_episode(self) -> None:
         self.state.episode += 1
@@ -355,6 +459,7 @@ class Trainer:
                round(self.wall(), 3))
         self.state.episodes.append(row)
         self.folder.append_episode(row)
+        self.curves.episode(self.state.episodes)
         self.episode_return, self.episode_length = 0.0, 0
 
     def checkpoint_due(self) -> bool:
@@ -366,6 +471,7 @@ class Trainer:
         _check_parameters(self.agent, self.state.step)  # never save a checkpoint that cannot be resumed
         self.state.wall_time, self.clock = self.wall(), time.perf_counter()
         self.folder.write_records(self.state.episodes, self.state.evaluations)
+        self.curves.flush()
         self.folder.save_checkpoint({"agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
                                      "warmup_rng": self.warmup_rng.bit_generator.state,
                                      "env_rng": self.env.unwrapped.np_random.bit_generator.state,
@@ -391,7 +497,7 @@ class Trainer:
 
 
 def _run(folder: RunFolder, resume_from: dict | None, progress: Progress, worker: str | None = None,
-         stop: threading.Event | None = None) -> runs.Run:
+         stop: threading.Event | None = None, events: bool = False) -> runs.Run:
     agent_config, cfg = folder.agent_config(), folder.train_config()
     device = resolve_device(cfg.device)
     from_step = resume_from["state"]["step"] if resume_from is not None else 0
@@ -400,14 +506,19 @@ def _run(folder: RunFolder, resume_from: dict | None, progress: Progress, worker
         if warning := bf16_warning(agent_config, device):
             print(warning, file=sys.stderr)
     env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
+    curves = LiveCurves()
     try:
+        if events and from_step < cfg.total_steps:
+            curves = LiveCurves.open(folder, from_step)
         with numerics(cfg):
             trainer, obs = _trainer(folder, agent_config, cfg, env, eval_env, resume_from, device)
+            trainer.curves = curves
             if trainer.state.step >= cfg.total_steps:  # killed after its last checkpoint, before it was closed
                 trainer.close(save_checkpoint=False)
             else:
                 _train_to_budget(trainer, obs, progress, stop)
     finally:
+        curves.close()
         env.close()
         eval_env.close()
     return folder.load()

@@ -69,6 +69,11 @@ def deterministic_rows(path: Path) -> list[dict[str, str]]:
         return [{k: v for k, v in r.items() if k != "wall_time"} for r in csv.DictReader(f)]
 
 
+def folder_bytes(folder: Path) -> dict[Path, bytes]:
+    """Every file under ``folder`` (its subfolders' too: a run's events/) by its path inside it, with its bytes."""
+    return {p.relative_to(folder): p.read_bytes() for p in sorted(Path(folder).rglob("*")) if p.is_file()}
+
+
 def final_weights(run_dir: Path) -> dict:
     import torch
 

@@ -12,6 +12,7 @@ import torch
 from hw4lib import cli, render, report, sweep, training
 from hw4lib.config import TD3Config
 from hw4lib.cli import main
+from tests.helpers import folder_bytes
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = ["--env", "Pendulum-v1", "--total-steps", "400", "--learning-starts", "200", "--hidden-sizes", "16", "16",
@@ -93,11 +94,11 @@ def test_bad_train_input_one_line_exit_2_nothing_written(tmp_path, monkeypatch, 
 def test_existing_run_refused_untouched_then_overwritten(tmp_path, capsys):
     run_dir = tmp_path / "run"
     assert main(["train", *SMALL, "--run-dir", str(run_dir)]) == 0
-    before = {p: p.read_bytes() for p in run_dir.iterdir()}
+    before = folder_bytes(run_dir)
     assert main(["train", *SMALL, "--seed", "4", "--run-dir", str(run_dir)]) == 2
     err = capsys.readouterr().err
     assert "already holds a run" in err and err.count("\n") == 1
-    assert {p: p.read_bytes() for p in run_dir.iterdir()} == before
+    assert folder_bytes(run_dir) == before
     assert main(["train", *SMALL, "--seed", "4", "--run-dir", str(run_dir), "--overwrite"]) == 0
 
 

@@ -17,7 +17,7 @@ import torch
 
 from hw4lib import DDPGConfig, TrainConfig, load_agent, resume, train
 from hw4lib.runs import RunFolderError, load_checkpoint
-from tests.helpers import assert_same_run, deterministic_rows, stop_group
+from tests.helpers import assert_same_run, deterministic_rows, folder_bytes, stop_group
 
 DRIVER = Path(__file__).with_name("kill_driver.py")
 
@@ -248,9 +248,9 @@ def test_a_torn_last_csv_row_is_never_read(tmp_path):
 def test_resume_of_a_finished_run_changes_nothing(tmp_path):
     run_dir = tmp_path / "run"
     small(run_dir)
-    before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    before = folder_bytes(run_dir)
     resume(run_dir, progress=False)
-    assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before
+    assert folder_bytes(run_dir) == before
 
 
 def test_a_folder_being_trained_is_refused_to_a_second_trainer(tmp_path):
@@ -258,7 +258,7 @@ def test_a_folder_being_trained_is_refused_to_a_second_trainer(tmp_path):
 
     run_dir = tmp_path / "run"
     small(run_dir)
-    before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    before = folder_bytes(run_dir)
     with one_trainer(run_dir):  # another trainer holds the folder (a second open file: flock conflicts)
         with pytest.raises(RunFolderError, match="being trained by another process"):
             resume(run_dir, total_steps=TrainConfig().total_steps, progress=False)
@@ -266,7 +266,7 @@ def test_a_folder_being_trained_is_refused_to_a_second_trainer(tmp_path):
             train(DDPGConfig(hidden_sizes=(8,), batch_size=8, learning_starts=10),
                   TrainConfig(env_id="Pendulum-v1", total_steps=50),
                   run_dir, overwrite=True, progress=False)
-    assert {p.name: p.read_bytes() for p in run_dir.iterdir()} == before  # nothing replaced or extended
+    assert folder_bytes(run_dir) == before  # nothing replaced or extended
     resume(run_dir, progress=False)  # released: a finished run resumes to itself
 
 

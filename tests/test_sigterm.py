@@ -23,7 +23,7 @@ from hw4lib.cli import _render_line, main
 from hw4lib.errors import PROG
 from hw4lib.rollout import evaluation_seeds
 from hw4lib.runs import RunFolder, load_checkpoint
-from tests.helpers import assert_same_run, deterministic_rows, stop_group
+from tests.helpers import assert_same_run, deterministic_rows, folder_bytes, stop_group
 
 ROOT = Path(__file__).resolve().parents[1]
 DRIVER = Path(__file__).with_name("kill_driver.py")
@@ -210,7 +210,7 @@ def complete_run(tmp_path_factory) -> Path:
 
 
 def test_resume_of_a_complete_run_says_so_in_one_line_and_how_to_extend_it(complete_run, tmp_path, capsys):
-    before = {p.name: p.read_bytes() for p in complete_run.iterdir()}
+    before = folder_bytes(complete_run)
     for extra in ([], ["--total-steps", "400"]):
         assert main(["resume", str(complete_run), "--no-progress", *extra]) == 0
         captured = capsys.readouterr()
@@ -218,7 +218,7 @@ def test_resume_of_a_complete_run_says_so_in_one_line_and_how_to_extend_it(compl
                                f"resume (to train it further: {PROG} resume {complete_run} --total-steps N, " \
                                f"N > 400)\n"
         assert captured.out.startswith(f"{complete_run}: 400 steps in ")  # the summary, as before
-    assert {p.name: p.read_bytes() for p in complete_run.iterdir()} == before
+    assert folder_bytes(complete_run) == before
     committed = tmp_path / "committed"  # a committed run keeps no checkpoint: it cannot be extended
     shutil.copytree(complete_run, committed)
     for name in ("checkpoint.pt", "checkpoint.prev.pt"):

@@ -20,7 +20,7 @@ import pytest
 
 from hw4lib import runs, sweep
 from hw4lib.cli import main
-from tests.helpers import dask_scheduler_command, dask_worker_command, stop_group
+from tests.helpers import dask_scheduler_command, dask_worker_command, folder_bytes, stop_group
 
 ROOT = Path(__file__).resolve().parents[1]
 DASK = Path(sys.executable).parent / "dask"
@@ -340,11 +340,11 @@ def test_a_run_resumes_only_on_the_device_type_it_started_on(local_sweep, tmp_pa
     meta = metadata(run_dir)
     meta["ran_on"][0]["device"] = "NVIDIA H100 80GB HBM3"  # as if it had started on a GPU
     runs.write_json(run_dir / runs.METADATA, meta)
-    before = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    before = folder_bytes(run_dir)
     assert main(["resume", str(run_dir), "--total-steps", "2000", "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert "started on NVIDIA H100 80GB HBM3 and would continue on cpu" in err and err.count("\n") == 1
-    after = {p.name: p.read_bytes() for p in run_dir.iterdir()}
+    after = folder_bytes(run_dir)
     assert set(after) == set(before)
 
 
