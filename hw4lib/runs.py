@@ -97,7 +97,13 @@ def holds_something_else(run_dir: Path) -> bool:
     if not run_dir.is_dir() or (run_dir / CONFIG).exists():
         return False
     ours = tuple(f".{name}." for name in RUN_FILES)
-    return any(not (p.name.startswith(ours) and p.name.endswith(".tmp")) for p in run_dir.iterdir())
+    return any(not (p.name.startswith(ours) and p.name.endswith(".tmp")) and not _only_events(p)
+               for p in run_dir.iterdir())
+
+
+def _only_events(path: Path) -> bool:
+    """Whether ``path`` is a run's ``events/`` folder holding TensorBoard event files alone (or nothing)."""
+    return path.name == EVENTS and path.is_dir() and all(p.name.startswith(EVENT_FILE_PREFIX) for p in path.iterdir())
 
 
 def is_complete(run_dir: Path, total_steps: int) -> bool:
@@ -440,6 +446,7 @@ class RunFolder:
         if not self.path.is_dir() or not any(self.path.iterdir()):
             return
         if not self.started():  # only what a run killed while starting left: start it anew
+            self._clear_events()
             for leftover in self.path.iterdir():
                 leftover.unlink()
             return
@@ -448,8 +455,13 @@ class RunFolder:
                                  "--overwrite")
         for name in RUN_FILES:  # anything else the user put there stays
             (self.path / name).unlink(missing_ok=True)
-        for path in self.event_files():  # the old run's curves, which the new one's would mix with
+        self._clear_events()  # the old run's curves, which the new one's would mix with
+
+    def _clear_events(self) -> None:
+        for path in self.event_files():
             path.unlink()
+        if self.events_dir().is_dir():
+            self.events_dir().rmdir()  # only event files were in it (holds_something_else)
 
     # ---- config ---------------------------------------------------------------
     def write_config(self, agent_config: DDPGConfig, train_config: TrainConfig, spec: EnvSpec,
