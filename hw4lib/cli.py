@@ -354,8 +354,9 @@ def _train_seeds(args: argparse.Namespace, agent_config: DDPGConfig, train_confi
 
 def _sweep(args: argparse.Namespace) -> None:
     from . import sweep
+    from .notebook import ROOT
 
-    results = (Path(__file__).resolve().parents[1] / "results").resolve()
+    results = (ROOT / "results").resolve()
     if args.root is not None and (args.root.resolve() == results or results in args.root.resolve().parents):
         raise UsageError(f"--root {args.root} is inside {results}, the committed reference runs' folder; "
                          "name a folder of your own (e.g. runs)")

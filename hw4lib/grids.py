@@ -76,11 +76,15 @@ def seed_dir(run_root: Path, seed: int) -> Path:
 # ---- the grid -------------------------------------------------------------
 def load_sweep(path: str | Path) -> Sweep:
     """Read and check a sweep file; any problem is one ``SweepFileError`` naming it, before anything is written."""
+    return _budgets_checked(_read(path), str(path))
+
+
+def _read(path: str | Path) -> Sweep:
+    """The sweep file at ``path``, checked but for its budgets (``_budgets_checked``)."""
     path = Path(path)
     if not path.is_file():
         raise SweepFileError(f"sweep file {path} does not exist")
-    return _budgets_checked(_parse(path.read_text(), path.stem, str(path), lambda root: (path.parent / root).resolve()),
-                            str(path))
+    return _parse(path.read_text(), path.stem, str(path), lambda root: (path.parent / root).resolve())
 
 
 def _budgets_checked(sweep: Sweep, where: str) -> Sweep:
@@ -101,10 +105,7 @@ def with_settings(path: str | Path, *, root: str | Path | None = None, env: str 
     trains it: ``root`` (relative to the working folder, not to the file), the env, the budget, the seeds,
     ``[train]`` fields and agent ``overrides`` for every arm. The grid is rebuilt from a TOML text that says
     exactly that, so the copy kept in each arm's folder describes the runs it holds, not the file's defaults."""
-    path = Path(path)
-    if not path.is_file():
-        raise SweepFileError(f"sweep file {path} does not exist")
-    base = _parse(path.read_text(), path.stem, str(path), lambda root: (path.parent / root).resolve())
+    base = _read(path)  # the file itself must be valid; its budget may be the one replaced
     data = tomllib.loads(base.text)
     for key, value in (("root", None if root is None else str(root)), ("env", env),
                        ("total_steps", total_steps), ("seeds", None if seeds is None else list(seeds))):

@@ -91,6 +91,18 @@ def assert_same_run(a: Path, b: Path) -> None:
         assert all(torch.equal(wa[part][k], wb[part][k]) for k in wa[part]), part
 
 
+# ---- what CI installs ------------------------------------------------------------------
+def unavailable(reason: str, installed: str) -> None:
+    """Skip a test this machine cannot run, except under CI (``CI`` set): CI installs ``installed`` itself
+    (`make system-deps`, requirements.txt), so there a missing one is a broken install and must fail, not hide
+    in a skip."""
+    import pytest
+
+    if os.environ.get("CI"):
+        pytest.fail(f"{reason} (CI is set, and CI installs {installed}: a failure there)")
+    pytest.skip(reason)
+
+
 # ---- LaTeX ---------------------------------------------------------------------------
 def skip_without_xelatex() -> None:
     """Skips the test where xelatex is not installed."""

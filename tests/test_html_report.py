@@ -30,6 +30,7 @@ import pytest
 
 from hw4lib.report import BUILD_LOG_TAG, StudentSettings, build_report, combine
 from hw4lib.webpage import missing_mathjax, write_webpage
+from tests import helpers
 
 ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM, CHROMEDRIVER = Path("/usr/bin/chromium"), Path("/usr/bin/chromedriver")
@@ -56,11 +57,7 @@ BROWSER_OWN = ("chrome://", "chrome-untrusted://", "devtools://")
 
 
 def unavailable(reason: str) -> None:
-    """Skip here, but fail under CI (``CI`` set): CI installs chromium, chromium-driver and libjs-mathjax
-    (`make system-deps`), so there a missing browser is a broken install, not a reason to check nothing."""
-    if os.environ.get("CI"):
-        pytest.fail(f"{reason} (CI is set, and CI installs these with `make system-deps`: a failure there)")
-    pytest.skip(reason)
+    helpers.unavailable(reason, "chromium, chromium-driver and libjs-mathjax with `make system-deps`")
 
 
 def browser_missing() -> str | None:

@@ -10,7 +10,6 @@ import datetime
 import json
 import re
 import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -18,11 +17,10 @@ import pytest
 from hw4lib.cli import main
 from hw4lib.report import NOTEBOOKS, build_report
 from hw4lib.runs import cpu_model
+from tests.test_report import NEEDS_TEX, pdf_text
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORTED = ROOT / "sweeps" / "reported.toml"
-NEEDS_TEX = pytest.mark.skipif(shutil.which("xelatex") is None or shutil.which("pdftotext") is None,
-                               reason="needs xelatex and poppler-utils (make system-deps)")
 # (env, steps, seeds, warm-up, evaluate every, episodes per evaluation): none of them the defaults
 SETTINGS = {"hopper": ("Hopper-v5", 1_200, (3, 5), 400, 300, 2),
             "pendulum": ("Pendulum-v1", 600, (1,), 300, 200, 2)}
@@ -87,11 +85,6 @@ def check_pdf(text: str, root: Path, key: str) -> None:
             assert hopper not in answers, hopper
     else:  # Hopper, but not the paper's protocol (every 5,000 steps, 10 episodes): no paper points either
         assert "black diamonds" not in answers and "2410" not in answers
-
-
-def pdf_text(pdf: Path) -> str:
-    return subprocess.run(["pdftotext", "-layout", str(pdf), "-"], capture_output=True, text=True,
-                          check=True).stdout
 
 
 @NEEDS_TEX

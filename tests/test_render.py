@@ -27,6 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hw4lib import render as R  # noqa: E402
+from tests import helpers  # noqa: E402
 
 PACKAGES = ("libegl1", "libegl-mesa0", "libgl1-mesa-dri", "libopengl0", "libosmesa6")
 HOPPER_DT = 0.008  # Hopper-v5: frame_skip 4 x timestep 0.002
@@ -57,11 +58,7 @@ def last_json(proc: subprocess.CompletedProcess):
 
 
 def unavailable(reason: str) -> None:
-    """Skip a test this machine cannot run, except under CI (``CI`` set): CI installs the GL packages
-    (`make system-deps`), so there a missing backend is a broken one and must fail, not hide in a skip."""
-    if os.environ.get("CI"):
-        pytest.fail(f"{reason} (CI is set, and CI installs the GL packages: a missing backend is a failure there)")
-    pytest.skip(reason)
+    helpers.unavailable(reason, "the GL packages with `make system-deps`")
 
 
 def need_a_backend() -> str:

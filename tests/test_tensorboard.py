@@ -5,7 +5,6 @@ refused in one line. TensorBoard's own reader reads them back (EventAccumulator,
 from __future__ import annotations
 
 import math
-import os
 import sys
 
 import numpy as np
@@ -14,6 +13,7 @@ import pytest
 from hw4lib import DDPGConfig, TrainConfig, train
 from hw4lib.cli import main
 from hw4lib.runs import RunFolder, load_run
+from tests import helpers
 from tests.helpers import assert_same_run
 from tests.test_reliability import drive
 
@@ -27,9 +27,8 @@ def event_reader():
     try:
         from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     except ImportError:
-        if os.environ.get("CI"):
-            pytest.fail("tensorboard is not installed, but CI installs it (requirements.txt)")
-        pytest.skip("tensorboard is not installed (pip install -e '.[tensorboard]')")
+        helpers.unavailable("tensorboard is not installed (pip install -e '.[tensorboard]')",
+                            "it with requirements.txt")
     return EventAccumulator
 
 
