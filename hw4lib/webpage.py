@@ -1,4 +1,4 @@
-"""The report as a web page (issue 41): the PDF's document, with its Hopper videos playing in the page.
+"""The report as a web page: the PDF's document, with its Hopper videos playing in the page.
 
 ``write_webpage`` exports the notebook that ``report.combine`` makes (answers first, then the appendix; the
 cells the PDF leaves out left out here too, by ``report.cell_filters``) with nbconvert's HTML exporter and
