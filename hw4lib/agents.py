@@ -8,6 +8,10 @@ Algorithm 2 changes:
 * double-Q: two critics, ``target_q`` takes the minimum of the two targets (Eq. 5);
 * delayed actor update: ``actor_update_due`` is true when t mod n = 0.
 
+The gradients of the two losses come from autograd (``update_path='autograd'``, the losses below) or from
+their hand-derived backward (``'manual'``, ``handgrad.py``, the default for float32): the same equations and
+the same steps, the second with less time outside the matrix products.
+
 The agent never touches files, envs or progress bars; ``train`` owns those.
 """
 
@@ -16,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from . import handgrad
 from .buffer import Batch
 from .config import DDPGConfig, TD3Config
 from .envs import ActionScaler, EnvSpec
@@ -30,17 +35,25 @@ class DDPG:
     def __init__(self, spec: EnvSpec, config: DDPGConfig, seed: int = 0, device: str | torch.device = "cpu"):
         self.spec = spec
         self.config = config
+        self.manual = config.update_path != "autograd"  # hand-derived gradients (handgrad.py)
         self.device = torch.device(device)
         self.scaler = ActionScaler(spec.action_low, spec.action_high)
         with torch.random.fork_rng(devices=[]):  # seed the init without touching the global RNG
             torch.manual_seed(seed)  # initialised on the CPU on every device: the same θ and φ everywhere
-            self.actor = Actor(spec.obs_dim, spec.act_dim, config.hidden_sizes).to(self.device)
-            self.critic = Critic(spec.obs_dim, spec.act_dim, config.hidden_sizes, self.num_critics).to(self.device)
+            # manual: the same parameters, drawn alike, with forward passes that keep what the backward needs
+            actor, critic = (handgrad.ManualActor, handgrad.ManualCritic) if self.manual else (Actor, Critic)
+            self.actor = actor(spec.obs_dim, spec.act_dim, config.hidden_sizes).to(self.device)
+            self.critic = critic(spec.obs_dim, spec.act_dim, config.hidden_sizes, self.num_critics).to(self.device)
         self.actor_target = frozen_copy(self.actor)     # θ_tar = θ at initialisation
         self.critic_target = frozen_copy(self.critic)   # φ_tar = φ
-        # fused=True: one kernel per parameter instead of about ten; the same Adam rule
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.actor_lr, fused=True)     # λ
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.critic_lr, fused=True)  # η
+        # manual: each network's parameters become views of one flat tensor, so that Adam and the soft updates
+        # are one kernel per network; fused=True: one kernel per tensor instead of about ten, the same Adam rule
+        nets = (self.actor, self.critic, self.actor_target, self.critic_target)
+        actor_params, critic_params, actor_target_params, critic_target_params = (
+            [handgrad.flatten_(net)] if self.manual else list(net.parameters()) for net in nets)
+        self._soft_pairs = ((critic_target_params, critic_params), (actor_target_params, actor_params))
+        self.actor_opt = torch.optim.Adam(actor_params, lr=config.actor_lr, fused=True)     # λ
+        self.critic_opt = torch.optim.Adam(critic_params, lr=config.critic_lr, fused=True)  # η
         self.rng = np.random.default_rng(seed)                       # exploration noise N(0, σ²I)
         self.generator = torch.Generator(self.device).manual_seed(seed + 1)  # target smoothing noise (TD3)
         self.updates = 0                                             # critic updates so far: t in "t mod n"
@@ -115,24 +128,36 @@ class DDPG:
 
     def update(self, batch: Batch) -> dict[str, float]:
         """Critic step, then (when due) actor step and soft target updates."""
-        with self._forward_dtype():
-            critic_loss, info = self.critic_loss(batch)
-        self.critic_opt.zero_grad(set_to_none=True)
-        critic_loss.backward()
+        info = self.critic_grads(batch)
         self.critic_opt.step()
         self.updates += 1
 
         if self.actor_update_due():
-            with self._forward_dtype():
-                actor_loss, actor_info = self.actor_loss(batch)
-            self.actor_opt.zero_grad(set_to_none=True)
-            # gradient only into θ: the critics' .grad stay untouched by the actor step
-            actor_loss.backward(inputs=list(self.actor.parameters()))
+            info.update(self.actor_grads(batch))
             self.actor_opt.step()
-            soft_update(self.critic_target.parameters(), self.critic.parameters(), self.config.tau)
-            soft_update(self.actor_target.parameters(), self.actor.parameters(), self.config.tau)
-            info.update(actor_info)
+            for target, online in self._soft_pairs:  # φ_tar, then θ_tar
+                soft_update(target, online, self.config.tau)
         return {k: float(v) for k, v in info.items()}
+
+    def critic_grads(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """∇_φ of the critic loss into the critics' .grad; the loss and the mean Q."""
+        if self.manual:
+            return handgrad.critic_grads(self.critic, batch, self.td_target(batch))
+        with self._forward_dtype():
+            critic_loss, info = self.critic_loss(batch)
+        self.critic_opt.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        return info
+
+    def actor_grads(self, batch: Batch) -> dict[str, torch.Tensor]:
+        """∇_θ of the actor loss (Eq. 6) into θ's .grad; the critics' .grad stay untouched."""
+        if self.manual:
+            return handgrad.actor_grads(self.actor, self.critic, batch)
+        with self._forward_dtype():
+            actor_loss, info = self.actor_loss(batch)
+        self.actor_opt.zero_grad(set_to_none=True)
+        actor_loss.backward(inputs=list(self.actor.parameters()))
+        return info
 
     # ---- checkpoints ----------------------------------------------------
     def state_dict(self) -> dict:

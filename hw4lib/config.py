@@ -26,6 +26,7 @@ from .errors import UsageError
 
 BEHAVIOR_ACTORS = ("target", "online")
 UPDATE_DTYPES = ("float32", "bfloat16")
+UPDATE_PATHS = ("auto", "manual", "autograd")
 DEVICES = ("cpu", "cuda", "auto")
 
 
@@ -74,6 +75,12 @@ class DDPGConfig:
     update_dtype: Literal["float32", "bfloat16"] = _field(
         "float32", "'bfloat16' runs the update's forward passes under torch.autocast (faster matrix products on "
                    "CPUs with AMX/AVX-512 bf16); parameters, Adam, acting and evaluation stay float32")
+    # how the gradients are computed, not what they are: compare=False keeps it out of a run's settings (two
+    # runs that differ only here are one group's, and a run continues on the path config.json records)
+    update_path: Literal["auto", "manual", "autograd"] = field(default="auto", compare=False, metadata={"help": (
+        "how the update's gradients are computed: 'manual' (hand-derived, handgrad.py; float32 only), "
+        "'autograd' (the losses as written, then backward(): the readable reference); 'auto': manual for float32, "
+        "autograd for bfloat16. The same equations, equal to float32 rounding")})
 
     def __post_init__(self) -> None:
         _check(isinstance(self.gamma, (int, float)) and 0.0 <= self.gamma < 1.0,
@@ -95,6 +102,13 @@ class DDPGConfig:
                f"behavior_actor must be one of {', '.join(BEHAVIOR_ACTORS)}; got {self.behavior_actor!r}")
         _check(self.update_dtype in UPDATE_DTYPES,
                f"update_dtype must be one of {', '.join(UPDATE_DTYPES)}; got {self.update_dtype!r}")
+        _check(self.update_path in UPDATE_PATHS,
+               f"update_path must be one of {', '.join(UPDATE_PATHS)}; got {self.update_path!r}")
+        _check(not (self.update_path == "manual" and self.update_dtype == "bfloat16"),
+               f"update_path {self.update_path!r} computes in float32; with update_dtype 'bfloat16' use 'autograd' "
+               f"(or 'auto')")
+        if self.update_path == "auto":  # what a run records is the path it took
+            object.__setattr__(self, "update_path", "manual" if self.update_dtype == "float32" else "autograd")
 
     @property
     def algo(self) -> str:

@@ -245,7 +245,8 @@ def _config_json(run_dir: Path) -> dict[str, Any]:
 
 
 def _agent_config(data: dict[str, Any]) -> DDPGConfig:
-    return from_dict(AGENT_CONFIGS[data["algo"]], data["agent"])
+    # runs from before the hand-derived update took the autograd path, and continue on it
+    return from_dict(AGENT_CONFIGS[data["algo"]], {"update_path": "autograd", **data["agent"]})
 
 
 def _train_config(data: dict[str, Any]) -> TrainConfig:

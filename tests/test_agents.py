@@ -80,10 +80,12 @@ def same(a, b):
     return all(torch.equal(x, y) for x, y in zip(a, b))
 
 
-@pytest.mark.parametrize("config", [DDPGConfig(hidden_sizes=(8, 8)), TD3Config(hidden_sizes=(8, 8), policy_delay=1)])
+@pytest.mark.parametrize("config", [DDPGConfig(hidden_sizes=(8, 8), update_path="autograd"),
+                                    TD3Config(hidden_sizes=(8, 8), policy_delay=1, update_path="autograd")])
 def test_gradient_isolation_in_update(config):
     """Through ``agent.update`` itself: the critic's backward reaches φ only and the actor's θ only, no target
-    gets a gradient, and φ's gradient is the critic loss's alone (the actor's backward adds nothing to it)."""
+    gets a gradient, and φ's gradient is the critic loss's alone (the actor's backward adds nothing to it).
+    The autograd path's hooks; the manual path's isolation: tests/test_handgrad.py."""
     agent = make_agent(SPEC, config, seed=1)
     twin = make_agent(SPEC, config, seed=1)  # the same θ, φ and smoothing noise: the critic loss on its own
     b = batch()

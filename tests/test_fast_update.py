@@ -1,6 +1,6 @@
-"""The fast update (stacked critics, baddbmm, in-place ReLU, fused Adam) computes
-handout Eqs. 4-6 exactly as a plain transcription with one ``nn.Linear`` MLP per
-critic and the textbook Adam does, to float32 tolerance.
+"""Both update paths (autograd: stacked critics, baddbmm, in-place ReLU, fused Adam; manual: the
+hand-derived backward of handgrad.py over flat parameters) compute handout Eqs. 4-6 exactly as a plain
+transcription with one ``nn.Linear`` MLP per critic and the textbook Adam does, to float32 tolerance.
 
 The reference below is written to be obviously correct, not fast: separate
 networks, the equations line by line, ``torch.optim.Adam`` with its defaults.
@@ -146,12 +146,13 @@ def assert_same_grads(agent, ref, actor_step):
             torch.testing.assert_close(p.grad, p_ref.grad, **TOL)
 
 
+@pytest.mark.parametrize("path", ["manual", "autograd"])
 @pytest.mark.parametrize("config", [
     DDPGConfig(hidden_sizes=HIDDEN, actor_lr=3e-4, critic_lr=1e-3, tau=0.1, gamma=0.9),
     TD3Config(hidden_sizes=HIDDEN, actor_lr=3e-4, critic_lr=1e-3, tau=0.1, gamma=0.9, policy_delay=2),
 ], ids=["ddpg", "td3"])
-def test_fast_update_matches_plain_transcription(config):
-    agent = perturbed_agent(config)
+def test_fast_update_matches_plain_transcription(config, path):
+    agent = perturbed_agent(dataclasses.replace(config, update_path=path))
     twin = agent.num_critics == 2
     ref = Reference(agent, twin)
     assert_same_state(agent, ref)
@@ -188,7 +189,8 @@ def flat_grads(params):
     TD3Config(hidden_sizes=HIDDEN, tau=0.1, gamma=0.9, policy_delay=1),  # n = 1: the actor steps too
 ], ids=["ddpg", "td3"])
 def test_bfloat16_update_is_the_float32_update_to_bfloat16_precision(config):
-    fp32, bf16 = perturbed_agent(config), perturbed_agent(dataclasses.replace(config, update_dtype="bfloat16"))
+    fp32, bf16 = perturbed_agent(config), perturbed_agent(dataclasses.replace(config, update_dtype="bfloat16",
+                                                                               update_path="auto"))
     batch = make_batch(0)
     info32, info16 = fp32.update(batch), bf16.update(batch)  # same weights, batch and smoothing noise
     for key in ("critic_loss", "actor_loss", "q"):
@@ -214,7 +216,7 @@ def test_bfloat16_actor_still_learns_where_tanh_saturates():
 
 
 def test_critic_output_layer_is_float32_under_autocast():
-    agent = make_agent(SPEC, TD3Config(hidden_sizes=HIDDEN), seed=0)
+    agent = make_agent(SPEC, TD3Config(hidden_sizes=HIDDEN, update_path="autograd"), seed=0)  # bfloat16's path
     b = make_batch(0)
     with torch.autocast("cpu", dtype=torch.bfloat16):
         q, mu = agent.critic(b.obs, b.action), agent.actor(b.obs)

@@ -52,8 +52,8 @@ def test_short_hopper_run_writes_every_file(tmp_path):
     assert ep["step"][0] == ep["length"][0]
 
 
-def small_run(tmp_path, name, seed=0, total=900, algo=TD3Config, **kw):
-    return train(algo(learning_starts=150, **TINY),
+def small_run(tmp_path, name, seed=0, total=900, algo=TD3Config, path="auto", **kw):
+    return train(algo(learning_starts=150, update_path=path, **TINY),
                  TrainConfig(env_id="Pendulum-v1", total_steps=total, seed=seed, eval_every=300, eval_episodes=2,
                              checkpoint_every=250), tmp_path / name, progress=False, **kw)
 
@@ -69,9 +69,10 @@ def test_same_seed_same_run_different_seed_different_run(tmp_path):
     assert all(torch.equal(wa["actor"][k], wb["actor"][k]) for k in wa["actor"])
 
 
+@pytest.mark.parametrize("path", ["manual", "autograd"])
 @pytest.mark.parametrize("algo", [DDPGConfig, TD3Config])
-def test_resume_after_stop_equals_straight_run(tmp_path, monkeypatch, algo):
-    small_run(tmp_path, "straight", algo=algo)
+def test_resume_after_stop_equals_straight_run(tmp_path, monkeypatch, algo, path):
+    small_run(tmp_path, "straight", algo=algo, path=path)
 
     real_evaluate, calls = train_module.evaluate, []
 
@@ -83,7 +84,7 @@ def test_resume_after_stop_equals_straight_run(tmp_path, monkeypatch, algo):
 
     monkeypatch.setattr(train_module, "evaluate", stop_at_second_evaluation)
     with pytest.raises(KeyboardInterrupt):
-        small_run(tmp_path, "stopped", algo=algo)
+        small_run(tmp_path, "stopped", algo=algo, path=path)
     monkeypatch.setattr(train_module, "evaluate", real_evaluate)
     assert json.loads((tmp_path / "stopped" / "metadata.json").read_text())["status"] == "running"
     resume(tmp_path / "stopped", progress=False)
@@ -140,6 +141,22 @@ def test_sweep_resume_refuses_other_settings(tmp_path):
     check_same_settings(run.run_dir, run.agent_config, replace(run.train_config, total_steps=600))  # budget may grow
     with pytest.raises(ValueError, match="batch_size=32 \\(asked 64\\)"):
         check_same_settings(run.run_dir, replace(run.agent_config, batch_size=64), run.train_config)
+
+
+def test_runs_from_before_the_manual_update_continue_on_autograd_whatever_is_asked(tmp_path):
+    from hw4lib.runs import read_agent_config
+    from hw4lib.training import check_same_settings
+
+    run = small_run(tmp_path, "old", total=300, path="autograd")
+    config_path = run.run_dir / "config.json"
+    config = json.loads(config_path.read_text())
+    assert config["agent"].pop("update_path") == "autograd"  # recorded as taken
+    config_path.write_text(json.dumps(config))
+    assert read_agent_config(run.run_dir).update_path == "autograd"  # no field: the path of its time
+    # a sweep asking for the default path (manual) continues it on its own path: not a different setting
+    check_same_settings(run.run_dir, replace(run.agent_config, update_path="manual"), run.train_config)
+    resume(run.run_dir, total_steps=600, progress=False)
+    assert load_agent(run.run_dir).config.update_path == "autograd"
 
 
 def test_runs_from_before_flushing_read_as_unflushed_and_can_switch_it_on(tmp_path):
