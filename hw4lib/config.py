@@ -195,8 +195,10 @@ def to_dict(config: Any) -> dict[str, Any]:
 
 
 def differences(a: Any, b: Any) -> dict[str, tuple[Any, Any]]:
-    """Fields in which two configs differ: name -> (value in a, value in b); a field one lacks counts as None."""
-    names = [f.name for f in fields(a)] + [f.name for f in fields(b) if f.name not in {g.name for g in fields(a)}]
+    """Fields in which two configs differ: name -> (value in a, value in b); a field one lacks counts as None.
+    A field outside the configs' equality (``compare=False``: how a run computes, not what) is no difference."""
+    names = [f.name for f in fields(a) if f.compare]
+    names += [f.name for f in fields(b) if f.compare and f.name not in names]
     return {n: (getattr(a, n, None), getattr(b, n, None)) for n in names if getattr(a, n, None) != getattr(b, n, None)}
 
 

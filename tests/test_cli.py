@@ -128,9 +128,18 @@ def test_missing_or_foreign_run_folder(tmp_path, monkeypatch, capsys, command):
     assert sorted(p.name for p in tmp_path.rglob("*")) == ["config.json", "foreign"]
 
 
-def test_sweep_trains_each_seed_into_its_own_folder(tmp_path):
-    root = tmp_path / "sweep"
+@pytest.fixture(scope="module")
+def two_seeds(tmp_path_factory) -> Path:
+    """``train --seeds 0 1 --workers 2`` of SMALL, trained once: both sweep tests below start from this very
+    command's output, each on its own copy (one local cluster's start-up and two trainings, not two of each)."""
+    root = tmp_path_factory.mktemp("two-seeds") / "sweep"
     assert main(["train", *SMALL, "--seeds", "0", "1", "--workers", "2", "--run-dir", str(root)]) == 0
+    return root
+
+
+def test_sweep_trains_each_seed_into_its_own_folder(two_seeds, tmp_path):
+    root = tmp_path / "sweep"
+    shutil.copytree(two_seeds, root)
     assert sorted(p.name for p in root.iterdir()) == ["seed0", "seed1"]
     from hw4lib import load_run
 
@@ -143,9 +152,9 @@ def test_sweep_trains_each_seed_into_its_own_folder(tmp_path):
     assert (root / "seed0" / "episodes.csv").read_bytes() == before
 
 
-def test_sweep_names_the_seed_it_could_not_train_in_one_line_and_trains_the_others(tmp_path, capsys):
+def test_sweep_names_the_seed_it_could_not_train_in_one_line_and_trains_the_others(two_seeds, tmp_path, capsys):
     root = tmp_path / "sweep"
-    assert main(["train", *SMALL, "--seeds", "0", "1", "--workers", "2", "--run-dir", str(root)]) == 0
+    shutil.copytree(two_seeds, root)
     capsys.readouterr()
     shutil.rmtree(root / "seed0")
     (root / "seed1" / "final.pt").unlink()  # seed 1 unfinished, with checkpoints nobody can read

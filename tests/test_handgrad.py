@@ -117,12 +117,14 @@ def test_a_manual_agents_weights_load_into_the_reference_networks():
 
 
 def test_the_path_is_auto_resolved_recorded_and_refused_with_bfloat16():
-    from hw4lib.config import UsageError, from_dict, to_dict
+    from hw4lib.config import UsageError, differences, from_dict, to_dict
 
     assert TD3Config().update_path == "manual" and TD3Config(update_dtype="bfloat16").update_path == "autograd"
     assert to_dict(TD3Config())["update_path"] == "manual"
     assert from_dict(TD3Config, json.loads(json.dumps(to_dict(TD3Config())))) == TD3Config()
     assert TD3Config(update_path="autograd") == TD3Config()  # how, not what: not a setting of the run
+    assert differences(TD3Config(update_path="autograd"), TD3Config(update_dtype="bfloat16")) == {
+        "update_dtype": ("float32", "bfloat16")}
     with pytest.raises(UsageError, match="computes in float32"):
         TD3Config(update_path="manual", update_dtype="bfloat16")
     with pytest.raises(UsageError, match="update_path must be one of"):
