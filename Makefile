@@ -5,17 +5,18 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
 # Debian packages: offscreen GL for videos, TeX for the PDFs, poppler for PDF checks, MathJax for the web
-# page's math and headless Chromium for its browser test.
+# page's math, headless Chromium for its browser test, and iproute2 (ip, ss) for the cluster-fault tests' hosts.
 GL_PACKAGES  := libegl1 libegl-mesa0 libgl1-mesa-dri libopengl0 libosmesa6
 TEX_PACKAGES := pandoc texlive-xetex texlive-fonts-recommended texlive-plain-generic fonts-dejavu-core \
                 fonts-dejavu-extra poppler-utils
 WEB_PACKAGES := libjs-mathjax chromium chromium-driver
+NET_PACKAGES := iproute2
 
 .PHONY: help venv test system-deps proofs report train clean-venv
 
 help:
 	@echo "make test         set up .venv from requirements.txt if needed, then run the test suite"
-	@echo "make system-deps  apt-get install the GL, TeX, MathJax and Chromium packages (needs root or sudo)"
+	@echo "make system-deps  apt-get install the GL, TeX, MathJax, Chromium and iproute2 packages (needs root or sudo)"
 	@echo "make proofs       build build/proofs.pdf from proofs/problem1.md"
 	@echo "make report       set up everything, execute the notebooks, write build/hw4_report.pdf + build/hw4_submission.py"
 	@echo "                  + build/hw4_report.html (the same document, videos playing, opens offline)"
@@ -39,7 +40,7 @@ test: $(STAMP)
 
 # Installs only what is missing; as root or with sudo, else prints the command to run.
 system-deps:
-	@missing=$$(for p in $(GL_PACKAGES) $(TEX_PACKAGES) $(WEB_PACKAGES); do \
+	@missing=$$(for p in $(GL_PACKAGES) $(TEX_PACKAGES) $(WEB_PACKAGES) $(NET_PACKAGES); do \
 	  dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
 	if [ -z "$$missing" ]; then echo "system packages: all present"; exit 0; fi; \
 	if [ "$$(id -u)" = 0 ]; then SUDO=; elif command -v sudo >/dev/null; then SUDO=sudo; else \

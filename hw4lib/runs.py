@@ -18,6 +18,7 @@ process leaves either the old file or the new one, never half of one.
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import json
 import os
@@ -34,7 +35,7 @@ import torch
 
 from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, from_dict, to_dict
 from .envs import EnvSpec
-from .errors import PROG, UsageError
+from .errors import PROG, UsageError, UserFacingError
 
 CONFIG, METADATA, EPISODES, EVALUATIONS = "config.json", "metadata.json", "episodes.csv", "evaluations.csv"
 CHECKPOINT, PREVIOUS_CHECKPOINT, FINAL = "checkpoint.pt", "checkpoint.prev.pt", "final.pt"
@@ -48,6 +49,27 @@ FORMAT_VERSION = 1
 
 class RunFolderError(UsageError):
     """A run folder that is missing, foreign, incomplete or corrupted."""
+
+
+class NoSpaceError(UserFacingError):
+    """A run file could not be written for want of space on its device (ENOSPC, or EDQUOT: over a quota); the
+    message names the file. What was written before stays whole, the last checkpoint included: every file but
+    a CSV's appended rows is replaced atomically, and a torn last row is never read (``read_csv``)."""
+
+
+NO_SPACE = (errno.ENOSPC, errno.EDQUOT)
+
+
+@contextmanager
+def space_for(path: Path) -> Iterator[None]:
+    """An ``OSError`` for want of space inside the block raised as a ``NoSpaceError`` naming ``path``: the error
+    a failed ``write`` gives names no file, and a full disk is the user's to fix, not a traceback."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.errno not in NO_SPACE:
+            raise
+        raise NoSpaceError(f"no space left on the device for {exc.filename or path}") from None
 
 
 @contextmanager
@@ -120,18 +142,19 @@ def _closed(metadata: dict[str, Any], has_final: bool, total_steps: int) -> bool
 # ---- atomic writes ------------------------------------------------------
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600; run folders are meant to be shared
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with space_for(path):
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+        try:
+            with os.fdopen(fd, "wb") as f:
+                f.write(data)
+                f.flush()
+                os.fsync(f.fileno())
+            os.chmod(tmp, 0o644)  # mkstemp makes 0600; run folders are meant to be shared
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:
@@ -157,7 +180,7 @@ def write_csv(path: Path, columns: tuple[str, ...], rows: list[tuple]) -> None:
 def append_csv_row(path: Path, columns: tuple[str, ...], row: tuple) -> None:
     """Live progress between checkpoints; the checkpoint rewrites the file whole."""
     new = not Path(path).exists()
-    with open(path, "a", newline="") as f:
+    with space_for(path), open(path, "a", newline="") as f:
         writer = csv.writer(f, lineterminator="\n")
         if new:
             writer.writerow(columns)
@@ -307,10 +330,12 @@ def load_run(run_dir: Path) -> Run:
     data = _config_json(run_dir)
     empty_ep = {c: np.array([]) for c in EPISODE_COLUMNS}
     empty_ev = {c: np.array([]) for c in EVALUATION_COLUMNS}
+    # a CSV torn inside its header line (a crash mid-append, or cut by hand) reads as one without rows
     return Run(run_dir=run_dir, algo=data["algo"], agent_config=_agent_config(data), train_config=_train_config(data),
                metadata=RunFolder(run_dir).metadata(),
-               episodes=read_csv(run_dir / EPISODES) if (run_dir / EPISODES).exists() else empty_ep,
-               evaluations=read_csv(run_dir / EVALUATIONS) if (run_dir / EVALUATIONS).exists() else empty_ev)
+               episodes={**empty_ep, **read_csv(run_dir / EPISODES)} if (run_dir / EPISODES).exists() else empty_ep,
+               evaluations={**empty_ev, **read_csv(run_dir / EVALUATIONS)} if (run_dir / EVALUATIONS).exists()
+               else empty_ev)
 
 
 def load_runs(root: str | Path) -> list[Run]:

@@ -180,8 +180,15 @@ def connect(backend: str, scheduler: str | None, workers: int | None) -> Iterato
         except (OSError, TimeoutError) as exc:
             raise SweepFileError(f"no Dask scheduler answered at {scheduler} within {CONNECT_TIMEOUT_S} s "
                                  f"({type(exc).__name__})") from None
-        with client:
-            yield client
+        # a lost scheduler is reported once, by the driver, in one line (``_watch``): not by the client's log too,
+        # which prints the traceback of its reconnection when the driver closes it
+        client_log = logging.getLogger("distributed.client")
+        level, client_log.level = client_log.level, logging.CRITICAL
+        try:
+            with client:
+                yield client
+        finally:
+            client_log.setLevel(level)
         return
     if scheduler is not None:
         raise SweepFileError("--scheduler goes with --backend dask")
@@ -331,6 +338,12 @@ def _watch(futures: dict[Any, Job], jobs: list[Job], progress: bool) -> list[str
                     if future.status == "finished":
                         if not progress:
                             print(f"{job.label}: complete ({job.run_dir})", file=sys.stderr)
+                    elif future.status == "cancelled" and future.client.status != "running":
+                        # the scheduler went away (killed, or its machine lost): the client cancelled every future,
+                        # finished runs' too, so no run is named; the workers end their runs or are ended with it
+                        raise SweepError(f"lost the scheduler at {future.client.scheduler.address}: run the same "
+                                         f"command again once a scheduler and its workers are up; finished runs "
+                                         f"are left as they are, the others continue from their last checkpoints")
                     elif future.status == "cancelled":
                         failures.append(f"{job.label}: cancelled by the scheduler")
                     else:

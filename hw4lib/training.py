@@ -14,7 +14,8 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Union
@@ -162,7 +163,7 @@ def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Pa
     events = tensorboard_events(tensorboard)
     folder = RunFolder(run_dir)
     spec = _checked_spec(train_config)
-    with folder.lock():  # before anything is checked or replaced
+    with folder.lock(), _stops_when_full(folder):  # the lock before anything is checked or replaced
         folder.clear(overwrite)
         return _start(folder, agent_config, train_config, spec, progress, events=events)
 
@@ -184,13 +185,32 @@ def run_to_budget(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: 
     events = tensorboard_events(tensorboard)
     folder = RunFolder(run_dir)
     spec = _checked_spec(train_config)
-    with folder.lock(wait=True):
+    with folder.lock(wait=True), _stops_when_full(folder):
         if not folder.started():
             folder.clear(overwrite=False)  # refuses a folder holding something else
             return _start(folder, agent_config, train_config, spec, progress, worker, stop, events)
         check_same_settings(folder.path, agent_config, train_config)
         return _continue(folder, train_config.total_steps, train_config.flush_denormals, progress, worker, stop,
                          events)
+
+
+@contextmanager
+def _stops_when_full(folder: RunFolder) -> Iterator[None]:
+    """A full disk (or quota) under ``folder`` stops the run with one line naming the file it could not write and
+    how to go on, not a traceback; its last checkpoint is whole, as every run file is replaced atomically."""
+    try:
+        yield
+    except (OSError, runs.NoSpaceError) as exc:
+        chain = [exc]  # the TensorBoard writer's close, in a finally, repeats the error that stopped the run
+        while chain[-1].__context__ is not None:
+            chain.append(chain[-1].__context__)
+        named = [e for e in chain if isinstance(e, runs.NoSpaceError)]
+        if not named and exc.errno not in runs.NO_SPACE:
+            raise
+        what = named[-1] if named else f"no space left on the device for {folder}"
+        then = f"its last checkpoint kept: free space, then {PROG} resume {folder}" if folder.has_checkpoint() \
+            else "before its first checkpoint: free space, then start it again"
+        raise runs.NoSpaceError(f"{what}; the run stopped, {then} (a sweep: the same command again)") from None
 
 
 def check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig) -> None:
@@ -237,7 +257,7 @@ def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denorma
     events = tensorboard_events(tensorboard)
     folder = RunFolder(run_dir)
     folder.train_config()  # a clear error for a missing or foreign folder, before it is locked
-    with folder.lock():
+    with folder.lock(), _stops_when_full(folder):
         return _continue(folder, total_steps, flush_denormals, progress, events=events)
 
 

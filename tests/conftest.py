@@ -20,6 +20,18 @@ def tiny_td3():
     return make_agent(spec, TD3Config(hidden_sizes=(16, 16), batch_size=8, buffer_size=100), seed=0)
 
 
+@pytest.fixture(scope="session")
+def local_sweep(tmp_path_factory):
+    """The grid of tests/test_sweep.py trained once on the local backend, uninterrupted: the reference that the
+    sweep tests and the cluster-fault tests (tests/test_faults.py) compare with."""
+    from hw4lib.cli import main
+    from tests.test_sweep import write_grid
+
+    folder = tmp_path_factory.mktemp("local")
+    assert main(["sweep", str(write_grid(folder)), "--workers", "2", "--no-progress"]) == 0
+    return folder / "out"
+
+
 # a tiny fresh training run inside the Hopper notebooks, whatever results/ holds; None: unset for the kernel
 SMOKE_ENV = {"HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": None, "HW4_RESULTS": None}
 

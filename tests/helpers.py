@@ -44,12 +44,12 @@ def stop_group(proc: subprocess.Popen, timeout: float = 30) -> None:
     proc.wait(timeout=timeout)
 
 
-def dask_scheduler_command(dask: Path, scheduler_file: Path, host: str = "127.0.0.1") -> list[str]:
-    """``dask scheduler`` on a free port of ``host``, its address written to ``scheduler_file``.
+def dask_scheduler_command(dask: Path, scheduler_file: Path, host: str = "127.0.0.1", port: int = 0) -> list[str]:
+    """``dask scheduler`` on ``port`` of ``host`` (0: a free one), its address written to ``scheduler_file``.
 
     ``--host`` binds the scheduler alone: its HTTP server (health checks; it starts even with
     ``--no-dashboard``) listens on ``--dashboard-address``, by default ``:8787``, every interface."""
-    return [str(dask), "scheduler", "--host", host, "--port", "0", "--no-dashboard", "--dashboard-address",
+    return [str(dask), "scheduler", "--host", host, "--port", str(port), "--no-dashboard", "--dashboard-address",
             f"{host}:0", "--scheduler-file", str(scheduler_file)]
 
 

@@ -197,7 +197,8 @@ def _poison(what):
             info["actor_loss"] = math.nan
         else:
             with torch.no_grad():
-                next(getattr(agent, what.split()[0]).parameters()).view(-1)[0] = math.nan
+                param = next(getattr(agent, what.split()[0]).parameters())
+                param[(0,) * param.dim()] = math.nan  # any layout: the critic's are transposed views
 
     return poison
 

@@ -104,14 +104,6 @@ def listening(pid: int) -> list[tuple[int, str, int]]:
     return found
 
 
-@pytest.fixture(scope="module")
-def local_sweep(tmp_path_factory) -> Path:
-    """The grid trained once on the local backend, uninterrupted: the reference the other tests compare with."""
-    folder = tmp_path_factory.mktemp("local")
-    assert main(["sweep", str(write_grid(folder)), "--workers", "2", "--no-progress"]) == 0
-    return folder / "out"
-
-
 # ---- the grid file ------------------------------------------------------------
 BAD_FILES = {
     "not toml": ("env = Pendulum-v1\n", "is not valid TOML"),
