@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.short <= SETTINGS["learning_starts"] or args.long <= args.short:
         parser.error(f"need {SETTINGS['learning_starts']} < --short < --long")
 
-    started, load_before, cpu = time.time(), os.getloadavg(), cpu_model()
+    started, load_before, cpu, commit = time.time(), os.getloadavg(), cpu_model(), _git_commit()
     print(f"CPU: {cpu}; TD3 {'-'.join(map(str, hidden))}, core {args.core}, {args.rounds} rounds", flush=True)
     rates: dict[str, list[float]] = {who: [] for who in args.only}
     for r in range(args.rounds):
@@ -169,7 +169,7 @@ def main(argv: list[str] | None = None) -> None:
     out.write_text(json.dumps({
         "machine": {"cpu": cpu, "platform": platform.platform(), "cpus": os.cpu_count(), "core": args.core,
                     "load_average_before": load_before, "load_average_after": os.getloadavg()},
-        "versions": versions, "git_commit": _git_commit(),
+        "versions": versions, "git_commit": commit,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "settings": {**SETTINGS, "hidden_sizes": hidden, "short": args.short, "long": args.long,
                      "rounds": args.rounds},
