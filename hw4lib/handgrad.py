@@ -4,7 +4,7 @@
 
 * ``autograd``: ``critic_loss`` and ``actor_loss`` written as the handout writes them, then ``backward()``.
   The readable reference.
-* ``manual`` (this module): the networks' forward passes keep every layer's output, and the backward
+* ``manual`` (this module): the networks' forward passes keep every layer's input, and the backward
   passes are written out below, layer by layer, into one flat gradient tensor per network; Adam and the
   soft target updates then run as one kernel each over those flat tensors.
 

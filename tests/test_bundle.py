@@ -91,36 +91,24 @@ def alone(tmp_path):
     folder = tmp_path / "grader"
     folder.mkdir()
     write_bundle(folder / NAME)
-    started = []  # the background processes, killed at the end if a failed assertion left one running
 
     def run(*args: str, background: bool = False) -> subprocess.CompletedProcess | subprocess.Popen:
         command = [sys.executable, "-S", NAME, *args]
         if background:
-            started.append(subprocess.Popen(command, cwd=folder, env=alone_env(), text=True,
-                                            stdout=subprocess.PIPE, stderr=subprocess.PIPE))
-            return started[-1]
+            return subprocess.Popen(command, cwd=folder, env=alone_env(), text=True, stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE)
         return subprocess.run(command, cwd=folder, env=alone_env(), capture_output=True, text=True, timeout=300)
 
     probe = subprocess.run([sys.executable, "-S", "-c", "import hw4lib"], cwd=folder, env=alone_env(),
                            capture_output=True, text=True)
     assert probe.returncode != 0 and "No module named 'hw4lib'" in probe.stderr  # the hiding works
-    yield folder, run
-    for proc in started:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+    return folder, run
 
 
 def ok(out: subprocess.CompletedProcess) -> str:
     assert out.returncode == 0, out.stderr[-3000:]
     assert "python -m hw4lib" not in out.stdout + out.stderr
     return out.stdout
-
-
-def finished(proc: subprocess.Popen) -> subprocess.CompletedProcess:
-    """A process started with ``background=True``, waited for, as ``run`` returns it."""
-    stdout, stderr = proc.communicate(timeout=300)
-    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)
 
 
 def listed_verbs(help_text: str) -> list[str]:
@@ -134,11 +122,6 @@ def test_every_verb_of_the_help_works_from_the_file_alone(alone):
     help_text = ok(run("--help"))
     assert help_text.startswith(f"usage: {PROG} [-h] COMMAND ...")
     assert listed_verbs(help_text) == ["train", "sweep", "resume", "evaluate", "render", "summary"]  # no report
-
-    # sweep, Hopper for render's sake: its own folder, nothing the train/resume/evaluate runs below touch, so it
-    # runs beside them (two independent processes at once, not one after the other); checked once they are done
-    (folder / "tiny.toml").write_text(TINY_SWEEP)
-    swept = run("sweep", "tiny.toml", "--workers", "1", "--no-progress", background=True)
 
     # train, the default command (`python hw4_submission.py --env ...` means train), stopped by Ctrl-C after its
     # first episode: a checkpoint, and a hint that names the file; resume then takes it to its budget
@@ -159,13 +142,12 @@ def test_every_verb_of_the_help_works_from_the_file_alone(alone):
 
     assert "deterministic return over 2 episode(s)" in ok(run("evaluate", run_dir, "--episodes", "2"))
 
-    assert "complete" in ok(finished(swept))
-    # summary of the sweep's folder and a render of its run: both only read it, so they run at once too
-    summarizing = run("summary", "sweep", background=True)
-    out = run("render", "sweep/td3/seed0", "--out", "hopper.mp4", "--width", "64", "--height", "64")
-    summary = ok(finished(summarizing))
+    (folder / "tiny.toml").write_text(TINY_SWEEP)  # sweep, Hopper for render's sake; summary of its folder
+    assert "complete" in ok(run("sweep", "tiny.toml", "--workers", "1", "--no-progress"))
+    summary = ok(run("summary", "sweep"))
     assert "### td3 (1 seed)" in summary and (folder / "build" / "summary" / "sweep.png").exists()
 
+    out = run("render", "sweep/td3/seed0", "--out", "hopper.mp4", "--width", "64", "--height", "64")
     if out.returncode == 0 or os.environ.get("CI") or any(render.probe_backend(b) is None for b in render.BACKENDS):
         ok(out)  # CI installs the GL packages: there a backend that cannot render is a failure
         assert (folder / "hopper.mp4").stat().st_size > 0 and (folder / "hopper_filmstrip.png").exists()
