@@ -95,8 +95,11 @@ def alone(tmp_path):
     def run(*args: str, background: bool = False) -> subprocess.CompletedProcess | subprocess.Popen:
         command = [sys.executable, "-S", NAME, *args]
         if background:
+            # SIGINT as a terminal gives it, even where the suite runs in the background (`nohup make test &`),
+            # whose children inherit SIGINT ignored
             return subprocess.Popen(command, cwd=folder, env=alone_env(), text=True, stdout=subprocess.PIPE,
-                                    stderr=subprocess.PIPE)
+                                    stderr=subprocess.PIPE,
+                                    preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         return subprocess.run(command, cwd=folder, env=alone_env(), capture_output=True, text=True, timeout=300)
 
     probe = subprocess.run([sys.executable, "-S", "-c", "import hw4lib"], cwd=folder, env=alone_env(),
