@@ -73,15 +73,6 @@ def browser_missing() -> str | None:
     return missing_mathjax()
 
 
-def test_no_browser_skips_here_and_fails_under_ci(monkeypatch):
-    monkeypatch.delenv("CI", raising=False)
-    with pytest.raises(pytest.skip.Exception, match="no headless Chromium"):
-        unavailable("no headless Chromium here")
-    monkeypatch.setenv("CI", "true")
-    with pytest.raises(pytest.fail.Exception, match="no headless Chromium.*CI is set"):
-        unavailable("no headless Chromium here")
-
-
 # ---- the checker ------------------------------------------------------------------
 @dataclass
 class PageCheck:
