@@ -600,13 +600,7 @@ def _loop(t: Trainer, obs: np.ndarray, stop: _StopAtEpisodeEnd, bar: _Bar) -> bo
     """Algorithms 1 and 2, one env step per iteration. True: stopped by Ctrl-C or SIGTERM at an episode end."""
     state, cfg, told = t.state, t.cfg, False
     while state.step < cfg.total_steps:
-        if stop.asked and not told:
-            told = True
-            if stop.signum is not None:
-                name = SIGNAL_NAMES[stop.signum]
-                again = "Ctrl-C again" if stop.signum == signal.SIGINT else "a second SIGTERM or a Ctrl-C"
-                tqdm.write(f"{name} at step {state.step}: finishing episode {state.episode + 1}, then a checkpoint "
-                           f"and stop ({again} stops at once)", file=sys.stderr)
+        told = told or _tell(stop, state.step, state.episode + 1)
         unit_action = t.act(obs)                                                      # act
         next_obs, reward, terminated, truncated, _ = t.env.step(t.agent.scaler.to_env(unit_action))
         t.store(obs, unit_action, reward, next_obs, terminated)                      # store
@@ -616,12 +610,15 @@ def _loop(t: Trainer, obs: np.ndarray, stop: _StopAtEpisodeEnd, bar: _Bar) -> bo
             t.evaluate()                                                              # evaluate
         if terminated or truncated:                                                   # end of episode
             t.end_episode()
-            due = t.checkpoint_due()
-            if (due or stop.asked) and state.step < cfg.total_steps:                  # checkpoint
+            # read once: the checkpoint's status and the stop agree wherever the signal lands (one during
+            # this checkpoint's writes stops at the next episode end)
+            asked, due = stop.asked, t.checkpoint_due()
+            if (due or asked) and state.step < cfg.total_steps:                       # checkpoint
+                told = told or _tell(stop, state.step, state.episode)  # it came in this episode's last step
                 if due:  # an extra checkpoint on Ctrl-C leaves the schedule as an uninterrupted run's
                     state.last_checkpoint = state.step
-                t.checkpoint("stopped" if stop.asked else "running")
-                if stop.asked:  # before env.reset: the checkpoint's env RNG starts the next episode on resume
+                t.checkpoint("stopped" if asked else "running")
+                if asked:  # before env.reset: the checkpoint's env RNG starts the next episode on resume
                     return True
             obs, _ = t.env.reset()
         else:
@@ -629,6 +626,16 @@ def _loop(t: Trainer, obs: np.ndarray, stop: _StopAtEpisodeEnd, bar: _Bar) -> bo
         if state.step % 100 == 0 or state.step == cfg.total_steps:
             bar.show(state.step, t.status_text())
     return False
+
+
+def _tell(stop: _StopAtEpisodeEnd, step: int, episode: int) -> bool:
+    """Once a stop is asked: say so if a signal asked it (a sweep's driver reports its own). True: asked."""
+    if stop.asked and stop.signum is not None:
+        name = SIGNAL_NAMES[stop.signum]
+        again = "Ctrl-C again" if stop.signum == signal.SIGINT else "a second SIGTERM or a Ctrl-C"
+        tqdm.write(f"{name} at step {step}: finishing episode {episode}, then a checkpoint and stop ({again} "
+                   f"stops at once)", file=sys.stderr)
+    return stop.asked
 
 
 def _check_update(agent: DDPG, info: dict[str, float], step: int, folder: RunFolder) -> None:

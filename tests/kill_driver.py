@@ -11,6 +11,8 @@ KILL_POINT is where the process dies, the N-th time it gets there:
   sigint-twice      two SIGINTs there: the second stops at once
   sigterm           SIGTERM (kill, timeout, a batch scheduler) there: the same stop as Ctrl-C
   sigterm-twice     two SIGTERMs there: the second stops at once
+  sigterm-episode   SIGTERM right after a training episode's CSV row is appended: in the episode's last step
+  sigterm-progress  SIGTERM right after a periodic checkpoint's metadata.json says "running"
 
 KILL_DRIVER_CHECKPOINT_EVERY in the environment replaces the run's checkpoint_every (200). A train or resume
 stopped by Ctrl-C exits 130, by SIGTERM 143, as the CLI does.
@@ -69,6 +71,24 @@ def die_at(point: str, n: int) -> None:
             return real_eval(*args, **kwargs)
 
         training.evaluate = evaluate
+    elif point == "sigterm-episode":
+        real_row = runs.append_csv_row
+
+        def row(path, columns, values):
+            real_row(path, columns, values)
+            if Path(path).name == runs.EPISODES and hit():
+                os.kill(os.getpid(), signal.SIGTERM)
+
+        runs.append_csv_row = row
+    elif point == "sigterm-progress":
+        real_json = runs.write_json
+
+        def write(path, data):
+            real_json(path, data)
+            if Path(path).name == runs.METADATA and data.get("status") == "running" and data.get("step") and hit():
+                os.kill(os.getpid(), signal.SIGTERM)
+
+        runs.write_json = write
     elif point == "episode-row":
         real_row = runs.append_csv_row
 

@@ -114,7 +114,7 @@ def stopped_by_sigterm(proc: subprocess.Popen, err: Path, run_dir: Path) -> int:
     assert told, lines[0]
     at, episode = int(told.group(1)), int(told.group(2))
     step = 200 * episode  # the end of the episode it was in
-    assert at < step < 1600
+    assert at <= step < 1600  # equal: the signal came in an episode's last step
     assert lines[1] == f"stopped at step {step}, the end of episode {episode}, with a checkpoint; continue with: " \
                        f"{PROG} resume {run_dir}"
     assert_stopped_at(run_dir, step, episode)
@@ -156,6 +156,24 @@ def test_a_second_sigterm_stops_at_once_and_says_what_resume_will_do(tmp_path):
         f"{PROG} resume {run_dir}"]
     assert load_checkpoint(run_dir)["state"]["step"] == 200
     assert len(deterministic_rows(run_dir / "episodes.csv")) == 1
+
+
+@pytest.mark.parametrize("point, at, stop", [("sigterm-episode", 200, 200), ("sigterm-progress", 200, 400)])
+def test_a_sigterm_at_an_episodes_end_is_told_and_the_checkpoint_says_stopped(tmp_path, point, at, stop):
+    """The two moments a signal can fall between the loop's looks at it: in an episode's last step (the stop is
+    at that episode's end, and still told), and inside a periodic checkpoint's writes (that checkpoint says
+    "running": the stop is at the next episode end, with a checkpoint of its own that says "stopped")."""
+    run_dir = tmp_path / "run"
+    out = subprocess.run([sys.executable, str(DRIVER), str(run_dir), "train", point, "1"], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 143, (out.returncode, out.stderr)
+    episode = stop // 200
+    assert out.stderr.splitlines() == [
+        f"SIGTERM at step {at}: finishing episode {episode}, then a checkpoint and stop (a second SIGTERM or a "
+        f"Ctrl-C stops at once)",
+        f"stopped at step {stop}, the end of episode {episode}, with a checkpoint; continue with: {PROG} resume "
+        f"{run_dir}"]
+    assert_stopped_at(run_dir, stop, episode)
 
 
 SWEEP = """\
