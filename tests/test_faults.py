@@ -233,9 +233,13 @@ def test_scheduler_killed_mid_sweep_then_the_same_command_finishes_every_run_tra
     os.killpg(scheduler.pid, signal.SIGKILL)
     assert driver.wait(timeout=60) == 1
     said = (tmp_path / "first.log").read_text().splitlines()
-    assert said == [f"error: lost the scheduler at {cluster.address}: run the same command again once a scheduler "
-                    f"and its workers are up; finished runs are left as they are, the others continue from their "
-                    f"last checkpoints"], said
+    assert said[-1:] == [f"error: lost the scheduler at {cluster.address}: run the same command again once a "
+                         f"scheduler and its workers are up; finished runs are left as they are, the others continue "
+                         f"from their last checkpoints"], said
+    # before it, only runs the driver saw finish, each once, and each complete on disk
+    finished = {f"{arm.rsplit('/', 1)[-1]} seed {seed}: complete ({d})" for (arm, seed), d in zip(CELLS, run_dirs(out))
+                if runs.is_complete(d, TOTAL)}
+    assert len(set(said[:-1])) == len(said[:-1]) and set(said[:-1]) <= finished, said
     # its workers end the runs they train and stop (Dask's workers do not outlive their scheduler): new ones
     cluster.scheduler()
     cluster.workers("w0", "w1")
