@@ -620,7 +620,8 @@ def _loop(t: Trainer, obs: np.ndarray, stop: _StopAtEpisodeEnd, bar: _Bar) -> bo
                 t.checkpoint("stopped" if asked else "running")
                 if asked:  # before env.reset: the checkpoint's env RNG starts the next episode on resume
                     return True
-            obs, _ = t.env.reset()
+            if state.step < cfg.total_steps:  # at the budget, the closing checkpoint's env RNG starts the
+                obs, _ = t.env.reset()        # next episode of an extension, as a longer run's reset here would
         else:
             obs = next_obs
         if state.step % 100 == 0 or state.step == cfg.total_steps:

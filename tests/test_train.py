@@ -114,10 +114,16 @@ def test_td3_learns_pendulum(tmp_path):
     assert run.evaluations["mean_return"][-1] > -400, run.evaluations["mean_return"]
 
 
-@pytest.mark.parametrize("killed_at_once", [False, True])
-def test_extending_a_finished_run_equals_a_longer_run(tmp_path, monkeypatch, killed_at_once):
-    small_run(tmp_path, "long", total=1500)
-    small_run(tmp_path, "short", total=900)  # ends mid-episode (Pendulum episodes are 200 steps)
+@pytest.fixture(scope="module")
+def long_run(tmp_path_factory):
+    return small_run(tmp_path_factory.mktemp("long"), "long", total=1500).run_dir
+
+
+# Pendulum's episodes are 200 steps: 900 ends mid-episode (extended from the checkpoint before it), 600 at an
+# episode end (extended from its closing checkpoint, whose env RNG is the one before the next episode's reset)
+@pytest.mark.parametrize("short, killed_at_once", [(900, False), (900, True), (600, False)])
+def test_extending_a_finished_run_equals_a_longer_run(tmp_path, monkeypatch, long_run, short, killed_at_once):
+    small_run(tmp_path, "short", total=short)
     assert (tmp_path / "short" / "final.pt").exists()
     if killed_at_once:  # stopped after the budget was rewritten, before any new checkpoint
         with monkeypatch.context() as patch:
@@ -128,10 +134,10 @@ def test_extending_a_finished_run_equals_a_longer_run(tmp_path, monkeypatch, kil
     else:
         resume(tmp_path / "short", total_steps=1500, progress=False)
 
-    assert_same_run(tmp_path / "long", tmp_path / "short")
+    assert_same_run(long_run, tmp_path / "short")
     assert json.loads((tmp_path / "short" / "config.json").read_text())["train"]["total_steps"] == 1500
     with pytest.raises(ValueError, match="extended, not shortened"):
-        resume(tmp_path / "short", total_steps=900, progress=False)
+        resume(tmp_path / "short", total_steps=short, progress=False)
 
 
 def test_sweep_resume_refuses_other_settings(tmp_path):
