@@ -162,7 +162,15 @@ def write_json(path: Path, data: dict[str, Any]) -> None:
 
 
 def read_json(path: Path) -> dict[str, Any]:
-    return json.loads(Path(path).read_text())
+    """A run file written by ``write_json``; one that is not JSON (torn where renames are not atomic, or cut by
+    hand) is refused in one line naming it, never read as empty."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        where = f"{exc.msg}: line {exc.lineno}, column {exc.colno}" if isinstance(exc, json.JSONDecodeError) \
+            else "not text"
+        raise RunFolderError(f"{path} is not valid JSON ({where}): torn by a crash or cut by hand; put back a "
+                             f"whole copy of it, or remove {Path(path).parent} and train it again") from None
 
 
 def _csv_text(columns: tuple[str, ...], rows: list[tuple]) -> str:
@@ -263,6 +271,8 @@ def _config_json(run_dir: Path) -> dict[str, Any]:
         if data.get("format") != FORMAT_VERSION or data.get("algo") not in AGENT_CONFIGS:
             raise ValueError("unknown format or algorithm")
         return data
+    except RunFolderError:
+        raise
     except (ValueError, KeyError) as exc:
         raise RunFolderError(f"{path} is not an hw4lib run config ({exc})") from None
 

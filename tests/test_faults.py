@@ -20,16 +20,17 @@ import signal
 import subprocess
 import sys
 import threading
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
-from hw4lib import runs, sweep
+from hw4lib import runs, sweep, train
 from hw4lib.cli import main
 from hw4lib.errors import PROG
 from tests.helpers import dask_scheduler_command, dask_worker_command, folder_bytes, unavailable
 from tests.netns import Hosts, listening, why_not
-from tests.test_sigterm import assert_stopped_at, started as running
+from tests.test_sigterm import TINY_CONFIGS, assert_stopped_at, started as running
 from tests.test_sweep import CELLS, DASK, GRID, NO_PROFILER, assert_identical, csv_rows, metadata, wait_for, \
     write_grid
 
@@ -387,3 +388,22 @@ def test_torn_checkpoints_and_csvs_are_recovered_or_refused_in_one_line_never_a_
         for name in (runs.EPISODES, runs.EVALUATIONS):
             assert csv_rows(run_dir / name) == csv_rows(local_sweep / run_dir.relative_to(out) / name), run_dir
     assert from_steps(td3_0)[1] == from_steps(online_1)[1] - 200  # td3 seed 0 from the checkpoint before the torn one
+
+
+@pytest.mark.parametrize("name", [runs.METADATA, runs.CONFIG])
+def test_a_torn_json_file_of_a_run_is_refused_in_one_line_naming_it(tmp_path, capsys, name):
+    """metadata.json and config.json are replaced whole (write, then rename); where a crash tears one anyway (a
+    file system whose renames are not atomic) or a hand cuts it, every verb that reads it says so in one line."""
+    run_dir = tmp_path / "run"
+    train(TINY_CONFIGS[0], replace(TINY_CONFIGS[1], total_steps=400), run_dir, progress=False)
+    path = run_dir / name
+    truncate(path, path.stat().st_size // 2)
+    before = folder_bytes(run_dir)
+    verbs = [["resume", run_dir], ["resume", run_dir, "--total-steps", "600"], ["summary", tmp_path]]
+    for args in verbs + ([["evaluate", run_dir, "--episodes", "1"]] if name == runs.CONFIG else []):
+        assert main([*map(str, args), "--no-progress"] if args[0] == "resume" else list(map(str, args))) == 2, args
+        said = capsys.readouterr().err.splitlines()
+        assert len(said) == 1 and said[0].startswith(f"error: {path} is not valid JSON ("), (args, said)
+        assert said[0].endswith(f"): torn by a crash or cut by hand; put back a whole copy of it, or remove "
+                                f"{run_dir} and train it again"), said
+    assert folder_bytes(run_dir) == before  # nothing written
