@@ -248,7 +248,8 @@ def load_checkpoint(run_dir: Path) -> dict[str, Any]:
             state = load_trusted(path)
         except Exception as exc:  # damaged or untrusted: say so, try the older one
             first_line = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            errors.append(f"{name}: {first_line[:200]}")
+            errors.append(f"{name}: unreadable, torn or not a checkpoint ({first_line[:200]})")  # torch's own
+            # words for a cut file can be as bare as "[Errno 22] Invalid argument"
             continue
         if errors:
             print(f"warning: {errors[0]}; using {name} instead", file=sys.stderr)

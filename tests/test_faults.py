@@ -377,7 +377,8 @@ def test_torn_checkpoints_and_csvs_are_recovered_or_refused_in_one_line_never_a_
         assert driver.wait(timeout=300) == 1
     said = (tmp_path / "again.err").read_text()
     assert "Traceback" not in said, said
-    assert re.search(rf"^warning: {runs.CHECKPOINT}: .+; using {runs.PREVIOUS_CHECKPOINT} instead$", said, re.M), said
+    assert re.search(rf"^warning: {runs.CHECKPOINT}: unreadable, torn or not a checkpoint \(.+\); using "
+                     rf"{runs.PREVIOUS_CHECKPOINT} instead$", said, re.M), said
     errors = [line for line in said.splitlines() if line.startswith("error: ")]
     assert errors == [f"error: td3-online seed 0: RunFolderError: no usable checkpoint in {online_0} "
                       f"({runs.CHECKPOINT}: {errors[0].split(runs.CHECKPOINT + ': ', 1)[1]}"], said
