@@ -614,7 +614,7 @@ def _loop(t: Trainer, obs: np.ndarray, stop: _StopAtEpisodeEnd, bar: _Bar) -> bo
             # this checkpoint's writes stops at the next episode end)
             asked, due = stop.asked, t.checkpoint_due()
             if (due or asked) and state.step < cfg.total_steps:                       # checkpoint
-                told = told or _tell(stop, state.step, state.episode)  # it came in this episode's last step
+                told = told or (asked and _tell(stop, state.step, state.episode))  # it came in the last step
                 if due:  # an extra checkpoint on Ctrl-C leaves the schedule as an uninterrupted run's
                     state.last_checkpoint = state.step
                 t.checkpoint("stopped" if asked else "running")
