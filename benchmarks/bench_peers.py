@@ -7,8 +7,9 @@ The marginal cost of a training step (env step, act, store, sample, update: ever
 is then (t_long - t_short) / (long - short): start-up, imports and SBX's XLA compiling cancel out.
 The contenders alternate within a round, so that load from other processes hits them alike.
 
-Ours trains on each update path (``update_path`` 'manual' and 'autograd'), so the table also says what
-the hand-derived gradients bring. Prints a markdown table with the CPU model and writes
+Ours trains with its defaults ("ours": the manual path, its products on the route ``matmul='auto'`` takes
+here), on the manual path with torch's BLAS ("ours-blas") and on the autograd path ("ours-autograd"), so the
+table also says what the products' route and the hand-derived gradients bring. Prints a markdown table with the CPU model and writes
 benchmarks/results/peers-<hidden>.json. Needs ``pip install -r requirements-bench.txt``: SB3, SBX and JAX
 are benchmark-only, never imported by hw4lib or its tests.
 
@@ -30,7 +31,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-CONTENDERS = ("ours", "ours-autograd", "sb3", "sbx")
+CONTENDERS = ("ours", "ours-blas", "ours-autograd", "sb3", "sbx")
 # TD3 as the issue's measurements set it up; every contender explores with its online actor, as SB3 does
 SETTINGS = dict(batch_size=256, lr=3e-4, tau=0.005, gamma=0.99, policy_delay=2, target_noise=0.2, noise_clip=0.5,
                 exploration_noise=0.1, learning_starts=1000, buffer_size=100_000)
@@ -46,7 +47,7 @@ def cpu_model() -> str:
 
 
 # ---- one contender, in its own process ----------------------------------------------------------
-def train_ours(steps: int, hidden: tuple[int, ...], path: str) -> float:
+def train_ours(steps: int, hidden: tuple[int, ...], path: str, matmul: str = "auto") -> float:
     import torch
 
     from hw4lib import TD3Config, TrainConfig, train
@@ -56,7 +57,7 @@ def train_ours(steps: int, hidden: tuple[int, ...], path: str) -> float:
                       tau=s["tau"], gamma=s["gamma"], policy_delay=s["policy_delay"], target_noise=s["target_noise"],
                       noise_clip=s["noise_clip"], exploration_noise=s["exploration_noise"],
                       learning_starts=s["learning_starts"], buffer_size=s["buffer_size"], behavior_actor="online",
-                      update_path=path)
+                      update_path=path, matmul=matmul)
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         # one evaluation episode at the end and no checkpoint: the loop's own work only
@@ -99,7 +100,8 @@ def train_peer(library: str, steps: int, hidden: tuple[int, ...]) -> float:
 def child(who: str, steps: int, hidden: tuple[int, ...]) -> None:
     sys.path.insert(0, str(ROOT))
     if who.startswith("ours"):
-        elapsed = train_ours(steps, hidden, "autograd" if who == "ours-autograd" else "manual")
+        elapsed = train_ours(steps, hidden, "autograd" if who == "ours-autograd" else "manual",
+                             "blas" if who == "ours-blas" else "auto")
     else:
         elapsed = train_peer(who, steps, hidden)
     print(json.dumps({"seconds": elapsed}))
@@ -134,7 +136,8 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"need {SETTINGS['learning_starts']} < --short < --long")
 
     started, load_before, cpu, commit = time.time(), os.getloadavg(), cpu_model(), _git_commit()
-    print(f"CPU: {cpu}; TD3 {'-'.join(map(str, hidden))}, core {args.core}, {args.rounds} rounds", flush=True)
+    print(f"CPU: {cpu} (family {_cpu_family()}, ours' products: {_ours_matmul()}); TD3 {'-'.join(map(str, hidden))}, "
+          f"core {args.core}, {args.rounds} rounds", flush=True)
     rates: dict[str, list[float]] = {who: [] for who in args.only}
     for r in range(args.rounds):
         for who in args.only:
@@ -150,7 +153,7 @@ def main(argv: list[str] | None = None) -> None:
     for who in args.only:
         shown = " | ".join(f"{v:.1f}" for v in rates[who])
         lines.append(f"| {who}, env steps/s | {shown} | {median[who]:.1f} |")
-    for num in ("ours", "ours-autograd"):
+    for num in ("ours", "ours-blas", "ours-autograd"):
         for den in ("sb3", "sbx"):
             if num in rates and den in rates:
                 per_round = [a / b for a, b in zip(rates[num], rates[den])]
@@ -167,7 +170,8 @@ def main(argv: list[str] | None = None) -> None:
         except ImportError:
             versions[name] = None
     out.write_text(json.dumps({
-        "machine": {"cpu": cpu, "platform": platform.platform(), "cpus": os.cpu_count(), "core": args.core,
+        "machine": {"cpu": cpu, "cpu_family": _cpu_family(), "ours_matmul": _ours_matmul(),
+                    "platform": platform.platform(), "cpus": os.cpu_count(), "core": args.core,
                     "load_average_before": load_before, "load_average_after": os.getloadavg()},
         "versions": versions, "git_commit": commit,
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
@@ -176,6 +180,21 @@ def main(argv: list[str] | None = None) -> None:
         "env_steps_per_second": rates, "median": median, "table": table, "elapsed_s": time.time() - started,
     }, indent=2) + "\n")
     print(f"\nwrote {out.relative_to(ROOT) if out.is_relative_to(ROOT) else out} in {time.time() - started:.0f} s")
+
+
+def _cpu_family() -> str | None:
+    """/proc/cpuinfo's "cpu family" (AMD: 25 Zen 3/4, 26 Zen 5): the model name alone can be "AMD EPYC"."""
+    try:
+        return next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
+                     if line.startswith("cpu family")), None)
+    except OSError:
+        return None
+
+
+def _ours_matmul() -> str:
+    sys.path.insert(0, str(ROOT))
+    from hw4lib import TD3Config
+    return TD3Config().matmul  # the route "ours" took here
 
 
 def _git_commit() -> str | None:

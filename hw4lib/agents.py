@@ -44,6 +44,8 @@ class DDPG:
             actor, critic = (handgrad.ManualActor, handgrad.ManualCritic) if self.manual else (Actor, Critic)
             self.actor = actor(spec.obs_dim, spec.act_dim, config.hidden_sizes).to(self.device)
             self.critic = critic(spec.obs_dim, spec.act_dim, config.hidden_sizes, self.num_critics).to(self.device)
+        if self.manual:  # oneDNN's kernels are CPU ones: on CUDA the products are cuBLAS's either way
+            self.actor.onednn = self.critic.onednn = config.matmul == "onednn" and self.device.type == "cpu"
         self.actor_target = frozen_copy(self.actor)     # θ_tar = θ at initialisation
         self.critic_target = frozen_copy(self.critic)   # φ_tar = φ
         # manual: each network's parameters become views of one flat tensor, so that Adam and the soft updates

@@ -27,7 +27,24 @@ from .errors import UsageError
 BEHAVIOR_ACTORS = ("target", "online")
 UPDATE_DTYPES = ("float32", "bfloat16")
 UPDATE_PATHS = ("auto", "manual", "autograd")
+MATMULS = ("auto", "blas", "onednn")
 DEVICES = ("cpu", "cuda", "auto")
+
+
+def onednn_pays() -> bool:
+    """Whether this CPU is one where oneDNN's float32 products were measured to beat torch's BLAS: AMD's Zen 5
+    (family 26) with AVX-512, where MKL runs its AVX2 kernels (a 256³ product 2.1x faster in oneDNN, 2026-12-23,
+    docs/speed.md). Zen 4 (family 25) was measured not to pay over a whole update; Intel CPUs are not measured."""
+    info = {}
+    try:
+        for line in open("/proc/cpuinfo"):
+            key, _, value = line.partition(":")
+            info.setdefault(key.strip(), value.strip())
+    except OSError:
+        return False
+    family = info.get("cpu family", "")
+    return info.get("vendor_id") == "AuthenticAMD" and family == "26" \
+        and "avx512f" in info.get("flags", "").split()
 
 
 def _field(default: Any, help: str) -> Any:
@@ -81,6 +98,11 @@ class DDPGConfig:
         "how the update's gradients are computed: 'manual' (hand-derived, handgrad.py; float32 only), "
         "'autograd' (the losses as written, then backward(): the readable reference); 'auto': manual for float32, "
         "autograd for bfloat16. The same equations, equal to float32 rounding")})
+    # which kernels multiply the manual path's matrices; compare=False as update_path, recorded as taken
+    matmul: Literal["auto", "blas", "onednn"] = field(default="auto", compare=False, metadata={"help": (
+        "the manual path's matrix products: 'blas' (torch's BLAS, MKL on x86), 'onednn' (oneDNN's float32 "
+        "kernels, CPU only); 'auto': onednn where it was measured to pay (AMD Zen 5, where MKL leaves half of "
+        "AVX-512 unused: docs/speed.md), else blas; the autograd path always blas. Equal to float32 rounding")})
 
     def __post_init__(self) -> None:
         _check(isinstance(self.gamma, (int, float)) and 0.0 <= self.gamma < 1.0,
@@ -109,6 +131,9 @@ class DDPGConfig:
                f"(or 'auto')")
         if self.update_path == "auto":  # what a run records is the path it took
             object.__setattr__(self, "update_path", "manual" if self.update_dtype == "float32" else "autograd")
+        _check(self.matmul in MATMULS, f"matmul must be one of {', '.join(MATMULS)}; got {self.matmul!r}")
+        if self.matmul == "auto" or self.update_path == "autograd":  # recorded as taken, like the path
+            object.__setattr__(self, "matmul", "onednn" if self.update_path == "manual" and onednn_pays() else "blas")
 
     @property
     def algo(self) -> str:

@@ -14,6 +14,10 @@ z = h Wᵀ + b (W stored (out, in), as ``nn.Linear`` does) followed by a ReLU, a
 
     dL/dz = dL/da where a > 0, else 0    dL/dW = dL/dzᵀ h    dL/db = Σ_rows dL/dz    dL/dh = dL/dz W
 
+The products go through torch's BLAS (``matmul='blas'``: MKL on x86) or oneDNN (``'onednn'``, which also
+fuses the bias and the ReLU into the forward product); on AMD's Zen 5 MKL runs AVX2 kernels and oneDNN's
+AVX-512 ones are twice as fast (docs/speed.md). A network's ``onednn`` attribute says which.
+
 The critics keep their (K, in, out) parameters (the same state_dict as ``networks.Critic``), but
 ``flatten_`` stores each critic's matrix transposed underneath, so that W[k]ᵀ, the (out, in) matrix the
 products want, is contiguous and its gradient is written in place.
@@ -61,16 +65,35 @@ def _relu_backward(grad: torch.Tensor, output: torch.Tensor) -> torch.Tensor:
     return torch.ops.aten.threshold_backward(grad, output, 0.0)
 
 
-# ---- the networks, forward ------------------------------------------------------------------------------
-def _linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool) -> torch.Tensor:
-    """x Wᵀ + b for W (out, in), as ``nn.Linear`` computes it, then a ReLU in place when asked."""
+# ---- the products ---------------------------------------------------------------------------------------
+_onednn_linear = torch.ops.mkldnn._linear_pointwise  # x Wᵀ (+ b), then "none" or "relu"; strided inputs taken
+
+
+def _linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool, onednn: bool) -> torch.Tensor:
+    """x Wᵀ + b for W (out, in), as ``nn.Linear`` computes it, then a ReLU when asked. A single state (acting)
+    takes torch's kernels on either route: a matrix-vector product, and oneDNN wants a batch."""
+    if onednn and x.dim() == 2:
+        return _onednn_linear(x, weight, bias, "relu" if relu else "none", [], "")
     y = F.linear(x, weight, bias)
     return y.relu_() if relu else y
+
+
+def _mm(a: torch.Tensor, b: torch.Tensor, onednn: bool, out: torch.Tensor | None = None) -> torch.Tensor:
+    """a b, into ``out`` when given."""
+    if not onednn:
+        return torch.mm(a, b) if out is None else torch.mm(a, b, out=out)
+    product = _onednn_linear(a, b.t(), None, "none", [], "")
+    return product if out is None else out.copy_(product)
+
+
+# ---- the networks, forward ------------------------------------------------------------------------------
 
 
 class ManualActor(Actor):
     """μ(s; θ) as ``Actor`` (the same parameters and state_dict); with ``activations``, every layer's input
     is appended to it for ``actor_backward``."""
+
+    onednn = False  # the products' route (module docstring); set by the agent
 
     def forward(self, obs: torch.Tensor, activations: list[torch.Tensor] | None = None) -> torch.Tensor:
         linears = [m for m in self.net if isinstance(m, nn.Linear)]
@@ -78,7 +101,7 @@ class ManualActor(Actor):
         for i, layer in enumerate(linears):
             if activations is not None:
                 activations.append(x)
-            x = _linear(x, layer.weight, layer.bias, relu=i < len(linears) - 1)
+            x = _linear(x, layer.weight, layer.bias, i < len(linears) - 1, self.onednn)
         return torch.tanh(x)
 
 
@@ -88,6 +111,8 @@ class ManualCritic(Critic):
     product (a one-column batched product ran several times slower than the same FLOPs as ``mv``). With
     ``activations``, one list per critic of its layers' inputs is appended to it for ``critic_backward``."""
 
+    onednn = False
+
     def forward(self, obs: torch.Tensor, action: torch.Tensor, critics: slice = slice(None),
                 activations: list[list[torch.Tensor]] | None = None) -> torch.Tensor:
         x = torch.cat([obs, action], dim=-1)
@@ -96,7 +121,7 @@ class ManualCritic(Critic):
             h, kept = x, []
             for w, b in zip(self.weights[:-1], self.biases[:-1]):
                 kept.append(h)
-                h = _linear(h, w[k].t(), b[k, 0], relu=True)
+                h = _linear(h, w[k].t(), b[k, 0], True, self.onednn)
             kept.append(h)
             q.append(torch.addmv(self.biases[-1][k, 0], h, self.weights[-1][k, :, 0]))
             if activations is not None:
@@ -121,10 +146,10 @@ def critic_backward(critic: ManualCritic, activations: list[list[torch.Tensor]],
             dz = _relu_backward(grad, kept[layer + 1])       # kept[layer + 1]: this layer's output
             weight = critic.weights[layer][k].t()            # (out, in), contiguous (see flatten_)
             if weight_grads:
-                torch.mm(dz.t(), kept[layer], out=critic.weights[layer].grad[k].t())  # dL/dW = dzᵀ h
+                _mm(dz.t(), kept[layer], critic.onednn, out=critic.weights[layer].grad[k].t())  # dL/dW = dzᵀ h
                 torch.sum(dz, dim=0, keepdim=True, out=critic.biases[layer].grad[k])
             if layer > 0:
-                grad = torch.mm(dz, weight)                  # dL/dh = dz W
+                grad = _mm(dz, weight, critic.onednn)        # dL/dh = dz W
             elif input_columns is not None:  # the first layer's input is data, or (s, μ(s)): only μ's columns
                 found.append(torch.mm(dz, weight[:, input_columns]))
     return found
@@ -136,10 +161,10 @@ def actor_backward(actor: ManualActor, activations: list[torch.Tensor], mu: torc
     dz = dmu * (1.0 - mu * mu)                               # tanh' = 1 - tanh²
     for i in range(len(linears) - 1, -1, -1):
         layer, h = linears[i], activations[i]
-        torch.mm(dz.t(), h, out=layer.weight.grad)
+        _mm(dz.t(), h, actor.onednn, out=layer.weight.grad)
         torch.sum(dz, dim=0, out=layer.bias.grad)
         if i > 0:                                            # h: the ReLU output of the layer below
-            dz = _relu_backward(torch.mm(dz, layer.weight), h)
+            dz = _relu_backward(_mm(dz, layer.weight, actor.onednn), h)
 
 
 # ---- the two losses' gradients --------------------------------------------------------------------------

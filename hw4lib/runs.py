@@ -280,7 +280,8 @@ def _config_json(run_dir: Path) -> dict[str, Any]:
 
 def _agent_config(data: dict[str, Any]) -> DDPGConfig:
     # runs from before the hand-derived update took the autograd path, and continue on it
-    return from_dict(AGENT_CONFIGS[data["algo"]], {"update_path": "autograd", **data["agent"]})
+    # runs from before a field: the path and the products of their time
+    return from_dict(AGENT_CONFIGS[data["algo"]], {"update_path": "autograd", "matmul": "blas", **data["agent"]})
 
 
 def _train_config(data: dict[str, Any]) -> TrainConfig:

@@ -31,9 +31,9 @@ def batches(n, rows=64, seed=0):
                     terminated=(torch.rand(rows, generator=g) < 0.1).float())
 
 
-def pair(config):
+def pair(config, matmul="blas"):
     return (make_agent(SPEC, dataclasses.replace(config, update_path="autograd"), seed=5),
-            make_agent(SPEC, dataclasses.replace(config, update_path="manual"), seed=5))
+            make_agent(SPEC, dataclasses.replace(config, update_path="manual", matmul=matmul), seed=5))
 
 
 NETS = ("actor", "critic", "actor_target", "critic_target")
@@ -71,8 +71,31 @@ def test_the_two_paths_start_alike_and_agree_after_1000_updates(config, one_thre
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=["ddpg", "td3"])
-def test_one_step_gradients_equal_autograd_and_the_actor_step_leaves_the_critics_alone(config):
-    reference, manual = pair(config)
+def test_onednns_products_give_the_reference_gradients_all_along_1000_updates(config, one_thread):
+    """oneDNN sums in another order than MKL: Adam turns a gradient within rounding of 0 into a step of ±lr
+    either way, so two runs drift apart by up to lr per update (0.06 after 240 updates, measured), and the
+    1,000-update test above cannot hold them together. Held instead at every 50th state of the reference's own
+    run (the manual path on torch's BLAS, held to autograd above): from that state, the same batch, its
+    gradients equal the reference's to 1e-4 of each tensor's largest entry."""
+    (_, reference), (_, onednn) = pair(config, "blas"), pair(config, "onednn")
+    assert onednn.critic.onednn and onednn.actor_target.onednn and not reference.critic.onednn
+    for i, batch in enumerate(batches(1000)):
+        if i % 50 == 0:
+            onednn.load_state_dict(reference.state_dict())
+            onednn.critic_grads(batch)
+            reference.critic_grads(batch)
+            onednn.actor_grads(batch)
+            reference.actor_grads(batch)
+            for net in ("critic", "actor"):
+                for a, b in zip(getattr(reference, net).parameters(), getattr(onednn, net).parameters()):
+                    assert (a.grad - b.grad).abs().max() <= 1e-4 * a.grad.abs().max() + 1e-8, (i, net)
+        reference.update(batch)
+
+
+@pytest.mark.parametrize("matmul", ["blas", "onednn"])
+@pytest.mark.parametrize("config", CONFIGS, ids=["ddpg", "td3"])
+def test_one_step_gradients_equal_autograd_and_the_actor_step_leaves_the_critics_alone(config, matmul):
+    reference, manual = pair(config, matmul)
     batch = next(batches(1))
     reference.critic_grads(batch)
     manual.critic_grads(batch)
@@ -129,3 +152,18 @@ def test_the_path_is_auto_resolved_recorded_and_refused_with_bfloat16():
         TD3Config(update_path="manual", update_dtype="bfloat16")
     with pytest.raises(UsageError, match="update_path must be one of"):
         TD3Config(update_path="fast")
+
+
+def test_the_products_route_is_auto_resolved_recorded_and_the_manual_paths_only(monkeypatch):
+    from hw4lib import config as config_module
+    from hw4lib.config import UsageError, from_dict, to_dict
+
+    for pays, route in ((True, "onednn"), (False, "blas")):
+        monkeypatch.setattr(config_module, "onednn_pays", lambda: pays)
+        assert TD3Config().matmul == route and to_dict(TD3Config())["matmul"] == route
+        assert TD3Config(update_path="autograd").matmul == "blas" == TD3Config(update_dtype="bfloat16").matmul
+    assert TD3Config(matmul="onednn") == TD3Config(matmul="blas")  # how, not what
+    assert from_dict(TD3Config, to_dict(TD3Config(matmul="onednn"))).matmul == "onednn"
+    assert TD3Config(update_path="autograd", matmul="onednn").matmul == "blas"  # nn.Linear's products
+    with pytest.raises(UsageError, match="matmul must be one of"):
+        TD3Config(matmul="mkl")
