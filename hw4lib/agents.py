@@ -24,6 +24,7 @@ from . import handgrad
 from .buffer import Batch
 from .config import DDPGConfig, TD3Config
 from .envs import ActionScaler, EnvSpec
+from .errors import UsageError
 from .networks import Actor, Critic, frozen_copy, soft_update
 
 
@@ -46,6 +47,9 @@ class DDPG:
             self.critic = critic(spec.obs_dim, spec.act_dim, config.hidden_sizes, self.num_critics).to(self.device)
         if self.manual:  # oneDNN's kernels are CPU ones: on CUDA the products are cuBLAS's either way
             self.actor.onednn = self.critic.onednn = config.matmul == "onednn" and self.device.type == "cpu"
+            if self.critic.onednn and not torch.backends.mkldnn.is_available():
+                raise UsageError("matmul 'onednn': this torch was built without oneDNN; use --matmul blas "
+                                 "(a run records its route: one started on oneDNN continues only where it exists)")
         self.actor_target = frozen_copy(self.actor)     # θ_tar = θ at initialisation
         self.critic_target = frozen_copy(self.critic)   # φ_tar = φ
         # manual: each network's parameters become views of one flat tensor, so that Adam and the soft updates

@@ -34,7 +34,8 @@ DEVICES = ("cpu", "cuda", "auto")
 def onednn_pays() -> bool:
     """Whether this CPU is one where oneDNN's float32 products were measured to beat torch's BLAS: AMD's Zen 5
     (family 26) with AVX-512, where MKL runs its AVX2 kernels (a 256³ product 2.1x faster in oneDNN, 2026-12-24,
-    docs/speed.md). Zen 4 (family 25) was measured not to pay over a whole update; Intel CPUs are not measured."""
+    docs/speed.md). On the AVX-512 EPYC of 2026-12-21 (family not recorded) oneDNN was 4% slower over an update;
+    other CPU kinds are not measured, so they keep torch's BLAS."""
     info = {}
     try:
         for line in open("/proc/cpuinfo"):

@@ -25,6 +25,8 @@ products want, is contiguous and its gradient is written in place.
 
 from __future__ import annotations
 
+import functools
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -66,14 +68,18 @@ def _relu_backward(grad: torch.Tensor, output: torch.Tensor) -> torch.Tensor:
 
 
 # ---- the products ---------------------------------------------------------------------------------------
-_onednn_linear = torch.ops.mkldnn._linear_pointwise  # x Wᵀ (+ b), then "none" or "relu"; strided inputs taken
+@functools.cache
+def _onednn_linear():
+    """oneDNN's x Wᵀ (+ b), then "none" or "relu"; strided inputs taken. Looked up on first use: a torch built
+    without oneDNN imports this module all the same (the agent refuses the route there)."""
+    return torch.ops.mkldnn._linear_pointwise
 
 
 def _linear(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, relu: bool, onednn: bool) -> torch.Tensor:
     """x Wᵀ + b for W (out, in), as ``nn.Linear`` computes it, then a ReLU when asked. A single state (acting)
     takes torch's kernels on either route: a matrix-vector product, and oneDNN wants a batch."""
     if onednn and x.dim() == 2:
-        return _onednn_linear(x, weight, bias, "relu" if relu else "none", [], "")
+        return _onednn_linear()(x, weight, bias, "relu" if relu else "none", [], "")
     y = F.linear(x, weight, bias)
     return y.relu_() if relu else y
 
@@ -82,12 +88,11 @@ def _mm(a: torch.Tensor, b: torch.Tensor, onednn: bool, out: torch.Tensor | None
     """a b, into ``out`` when given."""
     if not onednn:
         return torch.mm(a, b) if out is None else torch.mm(a, b, out=out)
-    product = _onednn_linear(a, b.t(), None, "none", [], "")
+    product = _onednn_linear()(a, b.t(), None, "none", [], "")
     return product if out is None else out.copy_(product)
 
 
 # ---- the networks, forward ------------------------------------------------------------------------------
-
 
 class ManualActor(Actor):
     """μ(s; θ) as ``Actor`` (the same parameters and state_dict); with ``activations``, every layer's input

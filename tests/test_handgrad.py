@@ -167,3 +167,7 @@ def test_the_products_route_is_auto_resolved_recorded_and_the_manual_paths_only(
     assert TD3Config(update_path="autograd", matmul="onednn").matmul == "blas"  # nn.Linear's products
     with pytest.raises(UsageError, match="matmul must be one of"):
         TD3Config(matmul="mkl")
+    monkeypatch.setattr(torch.backends.mkldnn, "is_available", lambda: False)
+    with pytest.raises(UsageError, match="built without oneDNN"):
+        make_agent(SPEC, TD3Config(matmul="onednn"))
+    assert not make_agent(SPEC, TD3Config(matmul="blas")).critic.onednn
