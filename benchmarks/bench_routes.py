@@ -29,6 +29,8 @@ def main() -> None:
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
     parser.add_argument("--blocks", type=int, default=8, help="alternating blocks of 30 updates each (the first "
                         "is warm-up)")
+    parser.add_argument("--profile", action="store_true",
+                        help="then torch.profiler's table of 40 updates on the route 'auto' takes here")
     args = parser.parse_args()
     torch.set_num_threads(1)
     spec = EnvSpec("none", obs_dim=11, act_dim=3, action_low=(-1.0,) * 3, action_high=(1.0,) * 3)  # Hopper's
@@ -50,6 +52,17 @@ def main() -> None:
     print("| route | ms per update (median of blocks 2..) |\n|---|---|")
     for name, t in times.items():
         print(f"| {name} | {statistics.median(t[1:]):.2f} |")
+    if args.profile:
+        from torch.profiler import profile
+
+        agent = make_agent(spec, TD3Config(hidden_sizes=tuple(args.hidden), batch_size=256), seed=0)
+        for batch in batches:
+            agent.update(batch)
+        with profile() as prof:
+            for batch in batches + batches[:10]:
+                agent.update(batch)
+        print(f"\ntorch.profiler, 40 updates, update_path {agent.config.update_path}, matmul {agent.config.matmul}:")
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=15, max_name_column_width=40))
 
 
 if __name__ == "__main__":
