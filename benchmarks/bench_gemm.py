@@ -16,6 +16,7 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_
 import torch  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from hw4lib.config import cpu_info  # noqa: E402
 from hw4lib.runs import cpu_model  # noqa: E402
 
 N = 256
@@ -48,9 +49,7 @@ def main() -> None:
         print("(no JAX: pip install -r requirements-bench.txt for its row)")
     xn, wn = x.numpy(), w.numpy()
     rows["numpy dot"] = lambda: xn @ wn
-    family = next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("cpu family")),
-                  "?") if Path("/proc/cpuinfo").exists() else "?"
-    print(f"CPU: {cpu_model()} (family {family}), one thread; {N}³ float32 product, {2 * N ** 3 / 1e6:.1f} MFLOP\n")
+    print(f"CPU: {cpu_model()} (family {cpu_info().get('cpu family', '?')}), one thread; {N}³ float32 product, {2 * N ** 3 / 1e6:.1f} MFLOP\n")
     print("| library | µs | GFLOP/s |\n|---|---|---|")
     for name, f in rows.items():
         t = seconds(f)

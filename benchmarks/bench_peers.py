@@ -184,11 +184,9 @@ def main(argv: list[str] | None = None) -> None:
 
 def _cpu_family() -> str | None:
     """/proc/cpuinfo's "cpu family" (AMD: 25 Zen 3/4, 26 Zen 5): the model name alone can be "AMD EPYC"."""
-    try:
-        return next((line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo")
-                     if line.startswith("cpu family")), None)
-    except OSError:
-        return None
+    sys.path.insert(0, str(ROOT))
+    from hw4lib.config import cpu_info
+    return cpu_info().get("cpu family")
 
 
 def _ours_matmul() -> str:

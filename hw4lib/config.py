@@ -18,6 +18,7 @@ from the handout, each a real switch:
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any, Literal
@@ -31,20 +32,28 @@ MATMULS = ("auto", "blas", "onednn")
 DEVICES = ("cpu", "cuda", "auto")
 
 
+@functools.cache
+def cpu_info() -> dict[str, str]:
+    """The first processor's fields of /proc/cpuinfo ("model name", "cpu family", "flags", ...); {} where it
+    cannot be read (not Linux). Read once: the CPU does not change under a running process."""
+    info: dict[str, str] = {}
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                info.setdefault(key.strip(), value.strip())
+    except OSError:
+        return {}
+    return info
+
+
 def onednn_pays() -> bool:
     """Whether this CPU is one where oneDNN's float32 products were measured to beat torch's BLAS: AMD's Zen 5
     (family 26) with AVX-512, where MKL runs its AVX2 kernels (a 256³ product 2.1x faster in oneDNN, 2026-12-24,
     docs/speed.md). On the AVX-512 EPYC of 2026-12-21 (family not recorded) oneDNN was 4% slower over an update;
     other CPU kinds are not measured, so they keep torch's BLAS."""
-    info = {}
-    try:
-        for line in open("/proc/cpuinfo"):
-            key, _, value = line.partition(":")
-            info.setdefault(key.strip(), value.strip())
-    except OSError:
-        return False
-    family = info.get("cpu family", "")
-    return info.get("vendor_id") == "AuthenticAMD" and family == "26" \
+    info = cpu_info()
+    return info.get("vendor_id") == "AuthenticAMD" and info.get("cpu family") == "26" \
         and "avx512f" in info.get("flags", "").split()
 
 

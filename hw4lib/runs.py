@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, from_dict, to_dict
+from .config import AGENT_CONFIGS, DDPGConfig, TrainConfig, cpu_info, from_dict, to_dict
 from .envs import EnvSpec
 from .errors import PROG, UsageError, UserFacingError
 
@@ -406,13 +406,7 @@ def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo), else what ``platform`` knows: speeds differ by CPU, not by host."""
     import platform
 
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    return cpu_info().get("model name") or platform.processor() or platform.machine()
 
 
 def machine_record(torch_threads: int) -> dict[str, Any]:

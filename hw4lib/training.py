@@ -29,7 +29,7 @@ from . import runs
 from .runs import RunFolder
 from .agents import DDPG, make_agent
 from .buffer import ReplayBuffer
-from .config import DDPGConfig, TrainConfig, check_budget, differences
+from .config import DDPGConfig, TrainConfig, check_budget, cpu_info, differences
 from .envs import env_spec, make_env
 from .errors import PROG, UsageError, UserFacingError
 from .rollout import evaluate, evaluation_seeds, numerics
@@ -128,14 +128,9 @@ def _device_type(name: str) -> str:
 
 def _cpu_flags() -> set[str] | None:
     """The CPU's feature flags from /proc/cpuinfo; None where it cannot be read (not Linux)."""
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return None
-    for line in text.splitlines():
-        if line.startswith(("flags", "Features")):  # x86, ARM
-            return set(line.partition(":")[2].split())
-    return None
+    info = cpu_info()
+    flags = info.get("flags", info.get("Features"))  # x86, ARM
+    return None if flags is None else set(flags.split())
 
 
 def bf16_warning(agent_config: DDPGConfig, device: torch.device) -> str | None:
