@@ -12,7 +12,7 @@ TEX_PACKAGES := pandoc texlive-xetex texlive-fonts-recommended texlive-plain-gen
 WEB_PACKAGES := libjs-mathjax chromium chromium-driver
 NET_PACKAGES := iproute2
 
-.PHONY: help venv test system-deps proofs report train clean-venv
+.PHONY: help venv test system-deps proofs report train bench bench-peers clean-venv
 
 help:
 	@echo "make test         set up .venv from requirements.txt if needed, then run the test suite"
@@ -24,6 +24,14 @@ help:
 	@echo "make train        your own runs of TD3 and DDPG as the PDF reports them (sweeps/reported.toml) into"
 	@echo "                  RUNS (default runs/); STEPS (300000), SEEDS (\"0 1 2 3 4\"), WORKERS (2); resumable;"
 	@echo "                  LEARNING_STARTS (10000) and EVAL_EVERY (5000) for a small budget"
+	@echo "make bench        the benchmarks docs/ quote that need only requirements.txt, with the docs' arguments:"
+	@echo "                  bench_routes, bench_update_breakdown, bench_sweep, bench_render, bench_subnormal"
+	@echo "                  (when CHECKPOINT, default results/td3/seed2, holds a checkpoint.pt) and"
+	@echo "                  render_before_after.sh RENDER_BEFORE (8a80e4a); results in benchmarks/results/"
+	@echo "                  (tens of minutes; the render ones need the GL packages of make system-deps)"
+	@echo "make bench-peers  pip install -r requirements-bench.txt into .venv (SB3, SBX, JAX), then the quoted"
+	@echo "                  benchmarks that need them: bench_gemm, bench_peers (256-256, 400-300), profile_step,"
+	@echo "                  bench_train, and the whole-run pairs of peer_speed (hours: a 100k and a 300k pair)"
 	@echo "make venv         only set up .venv"
 
 $(STAMP): requirements.txt pyproject.toml
@@ -64,6 +72,37 @@ train: $(STAMP)
 	$(PY) -m hw4lib sweep sweeps/reported.toml --root $(RUNS_DIR) --total-steps $(STEPS) --seeds $(SEEDS) \
 	  --workers $(WORKERS) $(if $(LEARNING_STARTS),--learning-starts $(LEARNING_STARTS)) \
 	  $(if $(EVAL_EVERY),--eval-every $(EVAL_EVERY))
+
+# The benchmarks docs/speed.md, docs/videos.md and docs/cluster.md quote, each with the arguments quoted there; each
+# writes its JSON under benchmarks/results/ (the committed ones are the runs the docs quote: a rerun replaces them).
+BENCH_STAMP   := $(VENV)/.bench-installed
+CHECKPOINT    ?= results/td3/seed2
+RENDER_BEFORE ?= 8a80e4a
+bench: $(STAMP)
+	taskset -c 0 $(PY) benchmarks/bench_routes.py --hidden 256 256 --profile
+	taskset -c 0 $(PY) benchmarks/bench_routes.py --hidden 400 300
+	$(PY) benchmarks/bench_update_breakdown.py
+	$(PY) benchmarks/bench_sweep.py
+	$(PY) benchmarks/bench_render.py
+	bash benchmarks/render_before_after.sh $(RENDER_BEFORE)
+	@if [ -f $(CHECKPOINT)/checkpoint.pt ]; then \
+	  echo "$(PY) benchmarks/bench_subnormal.py --checkpoint $(CHECKPOINT)"; \
+	  $(PY) benchmarks/bench_subnormal.py --checkpoint $(CHECKPOINT); \
+	else echo "bench_subnormal.py skipped: no $(CHECKPOINT)/checkpoint.pt (checkpoints are not committed; train" \
+	  "one with --flush-denormals false, then make bench CHECKPOINT=its folder)"; fi
+
+$(BENCH_STAMP): $(STAMP) requirements-bench.txt
+	$(PY) -m pip install -q -r requirements-bench.txt
+	touch $@
+
+bench-peers: $(BENCH_STAMP)
+	taskset -c 0 $(PY) benchmarks/bench_gemm.py
+	$(PY) benchmarks/bench_peers.py --hidden 256 256 --only ours ours-blas sb3 sbx
+	$(PY) benchmarks/bench_peers.py --hidden 400 300 --short 1500 --long 4500 --only ours ours-blas sb3 sbx
+	$(PY) benchmarks/profile_step.py --core 0 --steps 300
+	$(PY) benchmarks/bench_train.py
+	$(PY) benchmarks/peer_speed.py --seed 4 --total-steps 100000
+	$(PY) benchmarks/peer_speed.py --seed 8 --out benchmarks/results/peer_speed_300k.json
 
 proofs: $(STAMP)
 	$(PY) proofs/build.py --out build/proofs.pdf

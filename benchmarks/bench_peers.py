@@ -9,8 +9,8 @@ The contenders alternate within a round, so that load from other processes hits 
 
 Ours trains with its defaults ("ours": the manual path, its products on the route ``matmul='auto'`` takes
 here), on the manual path with torch's BLAS ("ours-blas") and on the autograd path ("ours-autograd"), so the
-table also says what the products' route and the hand-derived gradients bring. Prints a markdown table with the CPU model and writes
-benchmarks/results/peers-<hidden>.json. Needs ``pip install -r requirements-bench.txt``: SB3, SBX and JAX
+table also says what the products' route and the hand-derived gradients bring. Prints a markdown table with
+the CPU model and writes benchmarks/results/peers-<hidden>.json. Needs ``pip install -r requirements-bench.txt``: SB3, SBX and JAX
 are benchmark-only, never imported by hw4lib or its tests.
 
     .venv/bin/python benchmarks/bench_peers.py --hidden 256 256 --rounds 2
@@ -40,10 +40,14 @@ ONE_THREAD = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THRE
               "JAX_PLATFORMS": "cpu"}
 
 
-def cpu_model() -> str:
+def ours_matmul() -> str:
+    """The products' route "ours" takes here (its config's "auto" resolved, as an agent resolves it)."""
     sys.path.insert(0, str(ROOT))
-    from hw4lib.runs import cpu_model as model
-    return model()
+    from hw4lib import TD3Config, make_agent
+    from hw4lib.envs import EnvSpec
+
+    spec = EnvSpec("none", obs_dim=11, act_dim=3, action_low=(-1.0,) * 3, action_high=(1.0,) * 3)
+    return make_agent(spec, TD3Config(hidden_sizes=(8, 8))).config.matmul
 
 
 # ---- one contender, in its own process ----------------------------------------------------------
@@ -116,7 +120,7 @@ def timed(who: str, steps: int, hidden: tuple[int, ...], core: int) -> float:
 
 
 # ---- the comparison ---------------------------------------------------------------------------------
-def main(argv: list[str] | None = None) -> None:
+def parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256], help="hidden widths (default: 256 256)")
     parser.add_argument("--rounds", type=int, default=2, help="alternating rounds (default: 2)")
@@ -129,15 +133,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--child", choices=CONTENDERS, help=argparse.SUPPRESS)
     parser.add_argument("--steps", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    hidden = tuple(args.hidden)
-    if args.child:
-        return child(args.child, args.steps, hidden)
-    if args.short <= SETTINGS["learning_starts"] or args.long <= args.short:
+    if not args.child and (args.short <= SETTINGS["learning_starts"] or args.long <= args.short):
         parser.error(f"need {SETTINGS['learning_starts']} < --short < --long")
+    args.out = args.out or ROOT / "benchmarks" / "results" / f"peers-{'-'.join(map(str, args.hidden))}.json"
+    return args
 
-    started, load_before, cpu, commit = time.time(), os.getloadavg(), cpu_model(), _git_commit()
-    print(f"CPU: {cpu} (family {_cpu_family()}, ours' products: {_ours_matmul()}); TD3 {'-'.join(map(str, hidden))}, "
-          f"core {args.core}, {args.rounds} rounds", flush=True)
+
+def measure(args: argparse.Namespace) -> dict[str, list[float]]:
+    """env steps/s of each contender per round, (long - short) / (t_long - t_short); they alternate."""
+    hidden = tuple(args.hidden)
     rates: dict[str, list[float]] = {who: [] for who in args.only}
     for r in range(args.rounds):
         for who in args.only:
@@ -145,11 +149,17 @@ def main(argv: list[str] | None = None) -> None:
             rates[who].append((args.long - args.short) / (long - short))
             print(f"  round {r}: {who:13s} {short:6.1f} s for {args.short}, {long:6.1f} s for {args.long}: "
                   f"{rates[who][-1]:6.1f} env steps/s", flush=True)
+    return rates
+
+
+def table(rates: dict[str, list[float]], args: argparse.Namespace, cpu: str, load_before: tuple) -> str:
+    """The markdown table: each contender's rounds and median, then ours over each peer."""
     median = {who: statistics.median(v) for who, v in rates.items()}
     lines = [f"CPU: {cpu}; {os.cpu_count()} cores, one used; load average before {load_before[0]:.2f}, "
              f"after {os.getloadavg()[0]:.2f}", "",
-             f"| TD3 {'-'.join(map(str, hidden))}, one core | " + " | ".join(f"round {r}" for r in range(args.rounds))
-             + " | median |", "|---|" + "---|" * (args.rounds + 1)]
+             f"| TD3 {'-'.join(map(str, args.hidden))}, one core | "
+             + " | ".join(f"round {r}" for r in range(args.rounds)) + " | median |",
+             "|---|" + "---|" * (args.rounds + 1)]
     for who in args.only:
         shown = " | ".join(f"{v:.1f}" for v in rates[who])
         lines.append(f"| {who}, env steps/s | {shown} | {median[who]:.1f} |")
@@ -159,45 +169,42 @@ def main(argv: list[str] | None = None) -> None:
                 per_round = [a / b for a, b in zip(rates[num], rates[den])]
                 lines.append(f"| **{num} / {den}** | " + " | ".join(f"{v:.2f}" for v in per_round)
                              + f" | {median[num] / median[den]:.2f} |")
-    table = "\n".join(lines)
-    print("\n" + table)
-    out = args.out or ROOT / "benchmarks" / "results" / f"peers-{'-'.join(map(str, hidden))}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    versions = {}
+    return "\n".join(lines)
+
+
+def versions() -> dict[str, str | None]:
+    found = {}
     for name in ("torch", "stable_baselines3", "sbx", "jax"):
         try:
-            versions[name] = __import__(name).__version__
+            found[name] = __import__(name).__version__
         except ImportError:
-            versions[name] = None
-    out.write_text(json.dumps({
-        "machine": {"cpu": cpu, "cpu_family": _cpu_family(), "ours_matmul": _ours_matmul(),
+            found[name] = None
+    return found
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    hidden = tuple(args.hidden)
+    if args.child:
+        return child(args.child, args.steps, hidden)
+    import record  # this folder is on sys.path: the script's own
+
+    started, load_before, cpu, matmul = time.time(), os.getloadavg(), record.cpu(), ours_matmul()
+    print(f"CPU: {cpu['model']} (family {cpu['family']}, ours' products: {matmul}); TD3 {'-'.join(map(str, hidden))}, "
+          f"core {args.core}, {args.rounds} rounds", flush=True)
+    rates = measure(args)
+    shown = table(rates, args, cpu["model"], load_before)
+    print("\n" + shown)
+    record.write(args.out, __file__, {
+        "machine": {"cpu": cpu["model"], "cpu_family": cpu["family"], "ours_matmul": matmul,
                     "platform": platform.platform(), "cpus": os.cpu_count(), "core": args.core,
                     "load_average_before": load_before, "load_average_after": os.getloadavg()},
-        "versions": versions, "git_commit": commit,
-        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "versions": versions(),
         "settings": {**SETTINGS, "hidden_sizes": hidden, "short": args.short, "long": args.long,
                      "rounds": args.rounds},
-        "env_steps_per_second": rates, "median": median, "table": table, "elapsed_s": time.time() - started,
-    }, indent=2) + "\n")
-    print(f"\nwrote {out.relative_to(ROOT) if out.is_relative_to(ROOT) else out} in {time.time() - started:.0f} s")
-
-
-def _cpu_family() -> str | None:
-    """/proc/cpuinfo's "cpu family" (AMD: 25 Zen 3/4, 26 Zen 5): the model name alone can be "AMD EPYC"."""
-    sys.path.insert(0, str(ROOT))
-    from hw4lib.config import cpu_info
-    return cpu_info().get("cpu family")
-
-
-def _ours_matmul() -> str:
-    sys.path.insert(0, str(ROOT))
-    from hw4lib import TD3Config
-    return TD3Config().matmul  # the route "ours" took here
-
-
-def _git_commit() -> str | None:
-    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True)
-    return out.stdout.strip() or None
+        "env_steps_per_second": rates, "median": {who: statistics.median(v) for who, v in rates.items()},
+        "table": shown, "elapsed_s": time.time() - started,
+    })
 
 
 if __name__ == "__main__":

@@ -4,7 +4,8 @@ One episode of the run's trained agent (deterministic, from its first evaluation
 its numerics) at ``--size`` x ``--size``, three ways, each in its own subprocess (MuJoCo binds its
 OpenGL backend, MUJOCO_GL, once per process):
 
-* full rate: ``render._film_env`` + ``rollout.run_episode(frame_every=1)`` + ``write_mp4`` at 1/dt
+* full rate: ``film_env`` (render_run's offscreen env, written out below) + ``rollout.run_episode(frame_every=1)``
+  + ``write_mp4`` at 1/dt
   frames/s, a frame before every env step (what rendering did before render_run filmed every k-th);
 * every k-th: the same with k = round(1 / (fps dt)), the default (fps 25: every 5th step of Hopper);
 * ``render_run``: the same episode end to end as the CLI makes it (agent loading, mp4, filmstrip PNG).
@@ -13,7 +14,7 @@ Prints wall seconds (env and GL context, rollout with frames, mp4), frames, fram
 duration and the episode's simulated time (length * dt), the CPU model and whether it has AMX-bf16,
 and writes benchmarks/results/render.json.
 
-    python benchmarks/bench_render.py [RUN_DIR] [--size 480] [--fps 25] [--backend egl|osmesa]
+    python benchmarks/bench_render.py [RUN_DIR] [--size 480] [--fps 25] [--backend egl|osmesa] [--json F]
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -33,19 +33,24 @@ RESULTS = ROOT / "benchmarks" / "results" / "render.json"
 MODES = ("full rate", "every k-th", "render_run")
 
 
-def cpu() -> dict:
-    """The CPU model and whether it multiplies bf16 in AMX tiles (from /proc/cpuinfo; Linux only)."""
-    model, flags = platform.processor() or platform.machine(), set()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() == "model name" and model in ("", platform.machine(), platform.processor()):
-                model = value.strip()
-            elif key.strip() == "flags" and not flags:
-                flags = set(value.split())
-    except OSError:
-        return {"model": model, "amx_bf16": None}
-    return {"model": model, "amx_bf16": "amx_bf16" in flags}
+def film_env(env_id: str, width: int, height: int):
+    """The env as ``render.render_run`` films it at default quality (hw4lib keeps its own maker private):
+    gymnasium's offscreen renderer, the ``track`` camera where the model has one, the GL context made with
+    multisampling off, and shadows and reflections off."""
+    import mujoco
+
+    from hw4lib.envs import make_env
+
+    env = make_env(env_id, render_mode="rgb_array", width=width, height=height)
+    base = env.unwrapped
+    if (camera := mujoco.mj_name2id(base.model, mujoco.mjtObj.mjOBJ_CAMERA, "track")) >= 0:
+        base.mujoco_renderer.camera_id = camera  # gymnasium's default is a free camera the hopper leaves
+    base.model.vis.quality.offsamples = 0  # read when the GL context is made, at the first frame
+    env.reset(seed=0)
+    env.render()
+    flags = base.mujoco_renderer.viewer.scn.flags
+    flags[mujoco.mjtRndFlag.mjRND_SHADOW] = flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+    return env
 
 
 def worker(mode: str, run_dir: str, size: int, fps: float, backend: str | None) -> dict:
@@ -54,9 +59,9 @@ def worker(mode: str, run_dir: str, size: int, fps: float, backend: str | None) 
 
     chosen = render.select_backend(backend)  # before anything imports mujoco
     from hw4lib.rollout import deterministic, evaluation_seeds, numerics, run_episode
-    from hw4lib.runs import load_agent, read_train_config
+    from hw4lib.runs import RunFolder, load_agent
 
-    cfg = read_train_config(run_dir)
+    cfg = RunFolder(run_dir).train_config()
     seed = evaluation_seeds(cfg.seed, 1)[0]  # the episode render_run films by default
     with tempfile.TemporaryDirectory() as folder:
         video = Path(folder) / "hopper.mp4"
@@ -70,7 +75,7 @@ def worker(mode: str, run_dir: str, size: int, fps: float, backend: str | None) 
                     "total_s": total, "mp4_MB": video.stat().st_size / 1e6}
         t0 = time.perf_counter()
         agent = load_agent(run_dir)
-        env = render._film_env(cfg.env_id, size, size, quality=False)
+        env = film_env(cfg.env_id, size, size)
         t1 = time.perf_counter()
         try:
             dt = env.unwrapped.dt
@@ -99,7 +104,7 @@ def _dt(cfg) -> float:
         env.close()
 
 
-def main() -> None:
+def parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("run_dir", nargs="?", type=Path, default=ROOT / "results" / "td3" / "seed0",
                         help="a trained run folder (default: results/td3/seed0)")
@@ -107,24 +112,17 @@ def main() -> None:
     parser.add_argument("--fps", type=float, default=25.0, help="render_run's --fps (default: 25)")
     parser.add_argument("--backend", choices=["egl", "osmesa"], default=None,
                         help="OpenGL backend (default: MUJOCO_GL if set, else EGL, then OSMesa)")
-    parser.add_argument("--json", type=Path, default=RESULTS, help=f"results file (default: {RESULTS.relative_to(ROOT)})")
+    parser.add_argument("--json", type=Path, default=RESULTS,
+                        help=f"results file (default: {RESULTS.relative_to(ROOT)})")
     parser.add_argument("--worker", choices=MODES, help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.worker:
-        print(json.dumps(worker(args.worker, str(args.run_dir), args.size, args.fps, args.backend)))
-        return
-    if not (args.run_dir / "config.json").exists():
+    args = parser.parse_args(argv)
+    if not args.worker and not (args.run_dir / "config.json").exists():
         parser.error(f"{args.run_dir} is not a run folder (no config.json); train one or name another")
+    return args
 
-    started = time.perf_counter()
-    load_before = os.getloadavg()[0]  # the numbers drop when other jobs share the CPUs
-    rows = [run_worker(["--worker", mode, str(args.run_dir), "--size", str(args.size), "--fps", str(args.fps)]
-                       + (["--backend", args.backend] if args.backend else []), mode=mode) for mode in MODES]
-    processor = cpu()
 
-    print(f"Filming {args.run_dir} at {args.size}x{args.size} (one episode, default quality), load average "
-          f"{load_before:.1f} at the start, {os.cpu_count()} CPUs: {processor['model']} "
-          f"(amx_bf16: {'yes' if processor['amx_bf16'] else 'no' if processor['amx_bf16'] is False else 'unknown'})\n")
+def report(rows: list[dict]) -> None:
+    """The markdown table of the three paths, then how much filming every k-th step saves."""
     print("| path | backend | wall s | setup s | rollout s | mp4 s | frames | frames/wall s | video s | simulated s "
           "| return | mp4 MB |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -144,23 +142,30 @@ def main() -> None:
         print(f"\none frame every {round(1 / (default['dt'] * default['video_fps']))} steps instead of every step: "
               f"{full['total_s'] / default['total_s']:.1f}x less wall time "
               f"({full['total_s']:.1f} s -> {default['total_s']:.1f} s)")
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    if args.worker:
+        print(json.dumps(worker(args.worker, str(args.run_dir), args.size, args.fps, args.backend)))
+        return
+    import record  # this folder is on sys.path: the script's own
+
+    started = time.perf_counter()
+    load_before = os.getloadavg()[0]  # the numbers drop when other jobs share the CPUs
+    rows = [run_worker(["--worker", mode, str(args.run_dir), "--size", str(args.size), "--fps", str(args.fps)]
+                       + (["--backend", args.backend] if args.backend else []), mode=mode) for mode in MODES]
+    cpu = record.cpu()
+    amx = {True: "yes", False: "no"}.get(cpu["amx_bf16"], "unknown")
+    print(f"Filming {args.run_dir} at {args.size}x{args.size} (one episode, default quality), load average "
+          f"{load_before:.1f} at the start, {os.cpu_count()} CPUs: {cpu['model']} (amx_bf16: {amx})\n")
+    report(rows)
     elapsed = time.perf_counter() - started
     print(f"\n({elapsed:.0f} s in all)")
-
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({
-        "benchmark": "benchmarks/bench_render.py",
-        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-        "run_dir": str(args.run_dir),
-        "size": args.size,
-        "fps": args.fps,
-        "cpus": os.cpu_count(),
-        "cpu": processor,
-        "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
-        "python": platform.python_version(),
-        "seconds": elapsed,
-        "rows": rows,
-    }, indent=2) + "\n")
+    record.write(args.json, __file__, {"run_dir": str(args.run_dir), "size": args.size, "fps": args.fps,
+                                       "cpus": os.cpu_count(),
+                                       "load_average_1min": {"before": load_before, "after": os.getloadavg()[0]},
+                                       "seconds": elapsed, "rows": rows})
 
 
 def run_worker(argv: list[str], **labels: str) -> dict:

@@ -17,6 +17,7 @@ Two measurements, printed as markdown and written to benchmarks/results/subnorma
   which flushing was switched on (``metadata.json`` "extended").
 
     .venv/bin/python benchmarks/bench_subnormal.py [--checkpoint results/td3/seed0] [--runs results/td3] [--out F]
+        [--rounds 3] [--updates 100]
 
 A checkpoint trained with flushing on holds no subnormals (they were flushed), so the
 first measurement needs one trained without it (``--flush-denormals false``).
@@ -26,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import statistics
 import sys
 import time
@@ -34,13 +34,14 @@ from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import record  # (this folder is on sys.path: the script's own; it puts the repository root there too)
+from hw4lib import make_agent
+from hw4lib.buffer import ReplayBuffer
+from hw4lib import runs
+
+ROOT = record.ROOT
 RESULTS = ROOT / "benchmarks" / "results" / "subnormal.json"
 
-from hw4lib import make_agent  # noqa: E402
-from hw4lib.buffer import ReplayBuffer  # noqa: E402
-from hw4lib.runs import load_checkpoint, load_run, read_agent_config, read_spec  # noqa: E402
 
 def subnormal_share(optimizer: torch.optim.Optimizer) -> float:
     moments = [m for state in optimizer.state.values() for m in (state["exp_avg"], state["exp_avg_sq"])]
@@ -53,10 +54,11 @@ def update_ms(run_dir: Path, rounds: int, updates: int) -> dict[str, float]:
     the checkpoint's state (subnormals included) is loaded afresh before every timing."""
     torch.set_num_threads(1)
     torch.set_flush_denormal(False)
-    checkpoint = load_checkpoint(run_dir)
-    spec, config = read_spec(run_dir), read_agent_config(run_dir)
+    folder = runs.RunFolder(run_dir)
+    checkpoint = folder.load_checkpoint()
+    spec, config = folder.spec(), folder.agent_config()
     buffer = ReplayBuffer(spec.obs_dim, spec.act_dim, config.buffer_size, seed=0)
-    buffer.load_state_dict(checkpoint["buffer"])
+    buffer.load_state_dict(checkpoint.buffer)
     agent = make_agent(spec, config, seed=0)
     samples: dict[bool, list[float]] = {False: [], True: []}
     share = float("nan")
@@ -64,7 +66,7 @@ def update_ms(run_dir: Path, rounds: int, updates: int) -> dict[str, float]:
         for flush in (False, True):
             torch.set_flush_denormal(False)
             # a copy: Adam's load_state_dict keeps the given tensors, which a flushed step then rewrites in place
-            agent.load_state_dict(copy.deepcopy(checkpoint["agent"]))
+            agent.load_state_dict(copy.deepcopy(checkpoint.agent))
             if r == 0 and not flush:
                 share = subnormal_share(agent.critic_opt)
             torch.set_flush_denormal(flush)
@@ -74,7 +76,7 @@ def update_ms(run_dir: Path, rounds: int, updates: int) -> dict[str, float]:
             if r:
                 samples[flush].append((time.perf_counter() - t) / updates * 1e3)
     torch.set_flush_denormal(False)
-    return {"checkpoint_step": int(checkpoint["state"]["step"]), "subnormal_share_of_critic_moments": share,
+    return {"checkpoint_step": checkpoint.state.step, "subnormal_share_of_critic_moments": share,
             "unflushed_ms": statistics.median(samples[False]), "flushed_ms": statistics.median(samples[True])}
 
 
@@ -82,7 +84,7 @@ def run_rates(root: Path, window: int = 15_000) -> list[dict]:
     """env steps/s in the ``window`` steps before and after flushing was switched on, per seed."""
     out = []
     for meta in sorted(root.glob("seed*/metadata.json")):
-        run = load_run(meta.parent)
+        run = runs.load_run(meta.parent)
         switch = next((e["from_step"] for e in run.metadata.get("extended", []) if e.get("flush_denormals")), None)
         if switch is None:
             continue
@@ -99,7 +101,7 @@ def run_rates(root: Path, window: int = 15_000) -> list[dict]:
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rounds", type=int, default=3, help="alternating timing rounds (default: 3)")
     parser.add_argument("--updates", type=int, default=100, help="updates per timing (default: 100)")
@@ -109,8 +111,7 @@ def main() -> None:
                         help=f"JSON to write (default: {RESULTS.relative_to(ROOT)})")
     parser.add_argument("--runs", type=Path, default=ROOT / "results" / "td3",
                         help="sweep folder whose seeds switched flushing on (default: results/td3)")
-    args = parser.parse_args()
-
+    args = parser.parse_args(argv)
     if not (args.checkpoint / "checkpoint.pt").exists():
         sys.exit(f"error: no checkpoint in {args.checkpoint}; train one first (make train), or pass --checkpoint")
     timing = update_ms(args.checkpoint, args.rounds, args.updates)
@@ -126,9 +127,8 @@ def main() -> None:
         for r in rates:
             print(f"| {r['run']} | {r['switch_step']} | {r['unflushed_steps_per_s']:.1f} | "
                   f"{r['flushed_steps_per_s']:.1f} |")
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"checkpoint": str(args.checkpoint), "update": timing, "runs": rates,
-                                   "rounds": args.rounds}, indent=2) + "\n")
+    record.write(args.out, __file__, {"checkpoint": str(args.checkpoint), "update": timing, "runs": rates,
+                                      "rounds": args.rounds, "updates": args.updates})
 
 
 if __name__ == "__main__":

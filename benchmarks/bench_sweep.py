@@ -11,7 +11,7 @@ own; dask, from starting the scheduler to both workers registered. The backends 
 ``--rounds``, so a drift in the machine's load falls on all of them. Prints a table and writes
 benchmarks/results/sweep.json.
 
-    python benchmarks/bench_sweep.py [--env Hopper-v5] [--steps 3000] [--rounds 2]
+    python benchmarks/bench_sweep.py [--env Hopper-v5] [--steps 3000] [--rounds 2] [--out F]
 """
 
 from __future__ import annotations
@@ -19,19 +19,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))  # tests.helpers: the cluster's command lines and the process-group kill
+import record  # this folder is on sys.path: the script's own; it puts the repository root there too
 
-from tests.helpers import dask_scheduler_command, dask_worker_command, stop_group  # noqa: E402
-
+ROOT = record.ROOT
 RESULTS = ROOT / "benchmarks" / "results" / "sweep.json"
 DASK = Path(sys.executable).parent / "dask"
 ARMS = {"td3": {"behavior_actor": "target"}, "td3-online": {"behavior_actor": "online"}}
@@ -44,13 +42,27 @@ def grid(env: str, steps: int, learning_starts: int) -> str:
             f"eval_episodes = 2\ncheckpoint_every = {max(steps // 4, 1)}\n{arms}")
 
 
-def cpu() -> dict:
-    info = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
-    model = next((line.split(":", 1)[1].strip() for line in info.splitlines() if line.startswith("model name")),
-                 platform.processor())
-    flags = next((line.split(":", 1)[1].split() for line in info.splitlines() if line.startswith("flags")), [])
-    return {"model": model, "cores": os.cpu_count(), "amx_bf16": "amx_bf16" in flags,
-            "avx512_bf16": "avx512_bf16" in flags, "load_before": os.getloadavg()[0]}
+# ---- a loopback Dask cluster, as on a cluster (the same command lines as the cluster tests' own) ----------
+def scheduler_command(scheduler_file: Path, host: str = "127.0.0.1") -> list[str]:
+    """``dask scheduler`` on a free port of ``host``, its address written to ``scheduler_file``; its HTTP server
+    (started even with ``--no-dashboard``) on ``host`` too, not on every interface."""
+    return [str(DASK), "scheduler", "--host", host, "--port", "0", "--no-dashboard", "--dashboard-address",
+            f"{host}:0", "--scheduler-file", str(scheduler_file)]
+
+
+def worker_command(address: str, name: str, host: str = "127.0.0.1") -> list[str]:
+    """A single-threaded ``dask worker`` (and its nanny) named ``name``, every listener on ``host``."""
+    return [str(DASK), "worker", address, "--host", host, "--nthreads", "1", "--no-dashboard",
+            "--dashboard-address", f"{host}:0", "--name", name]
+
+
+def stop_group(proc: subprocess.Popen, timeout: float = 30) -> None:
+    """SIGKILL the process group ``proc`` leads (started with ``start_new_session=True``), then reap it."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait(timeout=timeout)
 
 
 def timed_local(work: Path) -> tuple[float, float]:
@@ -73,14 +85,14 @@ def timed_dask(work: Path) -> tuple[float, float]:
     procs, log = [], open(work / "cluster.log", "w")
     start = time.perf_counter()
     try:
-        procs.append(subprocess.Popen(dask_scheduler_command(DASK, work / "scheduler.json"), stdout=log,
+        procs.append(subprocess.Popen(scheduler_command(work / "scheduler.json"), stdout=log,
                                       stderr=subprocess.STDOUT, start_new_session=True, env=env))
         while not (work / "scheduler.json").exists():
             time.sleep(0.05)
         time.sleep(0.1)  # the file is written whole, but give its writer a moment
         address = json.loads((work / "scheduler.json").read_text())["address"]
         for name in ("w0", "w1"):
-            procs.append(subprocess.Popen(dask_worker_command(DASK, address, name), stdout=log,
+            procs.append(subprocess.Popen(worker_command(address, name), stdout=log,
                                           stderr=subprocess.STDOUT, start_new_session=True, env=env, cwd=ROOT))
         with Client(address, timeout=30) as client:
             client.wait_for_workers(2, timeout=120)
@@ -108,14 +120,18 @@ def timed_plain(work: Path, env: str, steps: int, learning_starts: int) -> tuple
     return time.perf_counter() - start, 0.0
 
 
-def main() -> None:
+def parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="Hopper-v5")
     parser.add_argument("--steps", type=int, default=3000, help="env steps per run (default: 3000)")
     parser.add_argument("--learning-starts", type=int, default=1000)
     parser.add_argument("--rounds", type=int, default=2)
-    args = parser.parse_args()
-    machine = cpu()
+    parser.add_argument("--out", type=Path, default=RESULTS, help=f"JSON file (default: {RESULTS.relative_to(ROOT)})")
+    return parser.parse_args(argv)
+
+
+def measure(args: argparse.Namespace) -> dict[str, list[tuple[float, float]]]:
+    """(sweep wall s, start-up s) per backend and round; the backends alternate within each round."""
     times: dict[str, list[tuple[float, float]]] = {"none": [], "local": [], "dask": []}
     for r in range(args.rounds):
         for backend in times:
@@ -130,17 +146,22 @@ def main() -> None:
                 shutil.rmtree(work, ignore_errors=True)
             print(f"round {r + 1} {backend}: 4 runs in {times[backend][-1][0]:.1f} s, start-up "
                   f"{times[backend][-1][1]:.1f} s", flush=True)
+    return times
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    cpu, load_before = record.cpu(), os.getloadavg()[0]
+    times = measure(args)
     best = {k: min(v) for k, v in times.items()}
-    print(f"\nCPU: {machine['model']}, {machine['cores']} cores (amx_bf16: {machine['amx_bf16']}), load before "
-          f"{machine['load_before']:.2f}; 4 runs of TD3 on {args.env}, {args.steps} steps each, 2 at a time\n")
+    print(f"\nCPU: {cpu['model']}, {cpu['cores']} cores (amx_bf16: {cpu['amx_bf16']}), load before "
+          f"{load_before:.2f}; 4 runs of TD3 on {args.env}, {args.steps} steps each, 2 at a time\n")
     print("| backend | sweep wall s (best of rounds) | start-up s | wall / plain processes |")
     print("|---|---:|---:|---:|")
     for name, (wall, startup) in best.items():
         print(f"| {name} | {wall:.1f} | {startup:.1f} | {wall / best['none'][0]:.2f} |")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({"cpu": machine, "env": args.env, "steps": args.steps, "rounds": times,
-                                   "python": platform.python_version()}, indent=2) + "\n")
-    print(f"\nwritten: {RESULTS.relative_to(ROOT)}")
+    record.write(args.out, __file__, {"env": args.env, "steps": args.steps, "learning_starts": args.learning_starts,
+                                      "load_before": load_before, "rounds": times})
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ other processes hits all of them alike:
 Prints a markdown table and writes benchmarks/results/train.json. Needs
 ``pip install -r requirements-bench.txt`` (SB3 is a benchmark-only dependency).
 
-    .venv/bin/python benchmarks/bench_train.py [--rounds 3] [--window 1000]
+    .venv/bin/python benchmarks/bench_train.py [--rounds 3] [--window 1000] [--out F]
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from __future__ import annotations
 import argparse
 import csv
 import functools
-import json
 import os
 import platform
 import statistics
@@ -254,7 +253,7 @@ def seeds_at_once(algo: str, learning_starts: int, warm: int, window: int) -> di
 
 
 # ---- report -------------------------------------------------------------------
-def main() -> None:
+def parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds of full training (default: 3)")
     parser.add_argument("--window", type=int, default=1000, help="measured env steps per training run (default: 1000)")
@@ -262,9 +261,12 @@ def main() -> None:
     parser.add_argument("--learning-starts", type=int, default=1000, help="random steps before updates (default: 1000)")
     parser.add_argument("--update-rounds", type=int, default=7, help="alternating rounds of update timing (default: 7)")
     parser.add_argument("--seconds", type=float, default=1.5, help="seconds per update timing (default: 1.5)")
-    args = parser.parse_args()
-    started, load_before = time.time(), os.getloadavg()
+    parser.add_argument("--out", type=Path, default=RESULTS, help=f"JSON file (default: {RESULTS.relative_to(ROOT)})")
+    return parser.parse_args(argv)
 
+
+def measure(args: argparse.Namespace) -> dict:
+    """Every measurement of the module docstring, in its order; the keys of the JSON record."""
     print("matmul peak ...", flush=True)
     peak = {t: matmul_peak(t) for t in (1, 2)}
     peak_bf16 = {t: matmul_peak(t, torch.bfloat16) for t in (1, 2)}
@@ -280,20 +282,31 @@ def main() -> None:
     training = train_throughput(args.rounds, train_threads, args.learning_starts, args.warm, args.window)
     print("two seeds at once ...", flush=True)
     sweep = seeds_at_once("td3", args.learning_starts, args.warm, args.window)
-
     flops = {algo: update_flops(algo) for algo in ("ddpg", "td3")}
     flops["td3-400-300"] = update_flops("td3", hidden=(400, 300))
     # fraction of the fp32 matmul peak each measured update reaches: once, for the table and the JSON
     roofline = {f"{a}/{t}": updates[f"{a}/{t}"] * flops[a] / 1e9 / peak[t] for a in ("ddpg", "td3") for t in (1, 2)}
     roofline["td3-400-300/1"] = updates["td3-400-300/1"] * flops["td3-400-300"] / 1e9 / peak[1]
-    lines = [f"CPU: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; torch {torch.__version__}; "
+    return {"train_threads": train_threads, "matmul_peak_gflops": {"fp32": peak, "bf16": peak_bf16},
+            "update_flops": flops, "updates_per_second": updates, "roofline_fraction": roofline,
+            "train_env_steps_per_second": training,
+            "ratio_over_sb3": {k: v / training["sb3/" + k.split("/", 1)[1]]
+                               for k, v in training.items() if not k.startswith("sb3/")},
+            "two_seeds_td3": sweep}
+
+
+def table(found: dict, cpu: str, load_before: tuple) -> str:
+    peak, peak_bf16 = found["matmul_peak_gflops"]["fp32"], found["matmul_peak_gflops"]["bf16"]
+    updates, flops, roofline = found["updates_per_second"], found["update_flops"], found["roofline_fraction"]
+    training = found["train_env_steps_per_second"]
+    lines = [f"CPU: {cpu}, {os.cpu_count()} cores; torch {torch.__version__}; "
              f"load average before {load_before[0]:.2f}, after {os.getloadavg()[0]:.2f}",
              f"fp32 torch.mm 2048² peak: {peak[1]:.0f} GFLOP/s (1 thread), {peak[2]:.0f} (2 threads); "
-             f"bf16: {peak_bf16[1]:.0f} / {peak_bf16[2]:.0f}",
-             "",
+             f"bf16: {peak_bf16[1]:.0f} / {peak_bf16[2]:.0f}", "",
              "| measure | threads | DDPG | TD3 |", "|---|---|---|---|"]
     for t in (1, 2):
-        lines.append(f"| ours, updates/s (filled buffer) | {t} | {updates[f'ddpg/{t}']:.0f} | {updates[f'td3/{t}']:.0f} |")
+        lines.append(f"| ours, updates/s (filled buffer) | {t} | {updates[f'ddpg/{t}']:.0f} | "
+                     f"{updates[f'td3/{t}']:.0f} |")
     lines.append(f"| ours, bfloat16 updates/s (filled buffer) | 1 | {updates['ddpg/1/bf16']:.0f} | "
                  f"{updates['td3/1/bf16']:.0f} |")
     lines.append(f"| ours at the shipped 400-300, updates/s, float32 / bfloat16 | 1 | - | "
@@ -304,38 +317,37 @@ def main() -> None:
                      f"{roofline[f'td3/{t}']:.0%} |")
     lines.append(f"| the same at the shipped 400-300 ({flops['td3-400-300'] / 1e9:.3f} GFLOP per update) | 1 | - | "
                  f"{roofline['td3-400-300/1']:.0%} |")
-    for t in train_threads:
+    for t in found["train_threads"]:
         for who in ("ours", "ours-bf16", "sb3"):
             lines.append(f"| {who}, Hopper-v5 env steps/s (training) | {t} | "
                          f"{training[f'{who}/ddpg/{t}']:.0f} | {training[f'{who}/td3/{t}']:.0f} |")
         for who in ("ours", "ours-bf16"):
             lines.append(f"| ratio {who} / SB3 | {t} | {training[f'{who}/ddpg/{t}'] / training[f'sb3/ddpg/{t}']:.2f} | "
                          f"{training[f'{who}/td3/{t}'] / training[f'sb3/td3/{t}']:.2f} |")
-    lines.append(f"| ours, 2 seeds at once (--workers 2), aggregate env steps/s | 1 each | - | {sweep['aggregate']:.0f} |")
-    table = "\n".join(lines)
-    print("\n" + table)
+    lines.append(f"| ours, 2 seeds at once (--workers 2), aggregate env steps/s | 1 each | - | "
+                 f"{found['two_seeds_td3']['aggregate']:.0f} |")
+    return "\n".join(lines)
 
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps({
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    import record  # this folder is on sys.path: the script's own
+
+    started, load_before = time.time(), os.getloadavg()
+    found = measure(args)
+    shown = table(found, record.cpu()["model"], load_before)
+    print("\n" + shown)
+    record.write(args.out, __file__, {
         "machine": {"platform": platform.platform(), "processor": platform.processor() or platform.machine(),
                     "cpus": os.cpu_count(), "torch": torch.__version__,
                     "load_average_before": load_before, "load_average_after": os.getloadavg()},
         "settings": {"hidden_sizes": HIDDEN, "batch_size": BATCH, "lr": LR, "policy_delay": 2, "target_noise": 0.2,
                      "noise_clip": 0.5, "exploration_noise": 0.1, "learning_starts": args.learning_starts,
                      "warm_steps": args.warm, "window_steps": args.window, "rounds": args.rounds,
-                     "train_threads": train_threads},
-        "matmul_peak_gflops": {"fp32": peak, "bf16": peak_bf16},
-        "update_flops": flops,
-        "updates_per_second": updates,
-        "roofline_fraction": roofline,
-        "train_env_steps_per_second": training,
-        "ratio_over_sb3": {k: v / training["sb3/" + k.split("/", 1)[1]]
-                           for k, v in training.items() if not k.startswith("sb3/")},
-        "two_seeds_td3": sweep,
-        "table": table,
-        "elapsed_s": time.time() - started,
-    }, indent=2) + "\n")
-    print(f"\nwrote {RESULTS.relative_to(ROOT)} in {time.time() - started:.0f} s")
+                     "train_threads": found["train_threads"]},
+        **{k: v for k, v in found.items() if k != "train_threads"},
+        "table": shown, "elapsed_s": time.time() - started,
+    })
 
 
 if __name__ == "__main__":

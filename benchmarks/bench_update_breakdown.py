@@ -6,7 +6,7 @@ products and the time those FLOPs take at the measured ``torch.mm`` peak. It als
 the whole update with 8-8 networks and batch 8, where the products cost next to nothing:
 that is the fixed cost per update (Python, the dispatcher, autograd, Adam's bookkeeping).
 
-    .venv/bin/python benchmarks/bench_update_breakdown.py [--seconds 2] [--rounds 3]
+    .venv/bin/python benchmarks/bench_update_breakdown.py [--seconds 2] [--rounds 3] [--out F]
 
 Prints a markdown table and writes benchmarks/results/update_breakdown.json (about a minute).
 """
@@ -14,13 +14,13 @@ Prints a markdown table and writes benchmarks/results/update_breakdown.json (abo
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import statistics
 import time
+from pathlib import Path
 
 import torch
 
+import record  # (this folder is on sys.path: the script's own)
 from bench_train import BATCH, HIDDEN, HOPPER, RESULTS, agent_config, filled_buffer, matmul_peak, phase_flops
 from hw4lib import make_agent
 from hw4lib.networks import soft_update
@@ -84,11 +84,13 @@ def phases(hidden=HIDDEN, batch: int = BATCH) -> tuple[dict, dict]:
     return calls, flops
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=2.0, help="seconds per timing (default: 2)")
     parser.add_argument("--rounds", type=int, default=3, help="timings per phase, median reported (default: 3)")
-    args = parser.parse_args()
+    parser.add_argument("--out", type=Path, default=OUT, help="JSON file (default: benchmarks/results/"
+                        "update_breakdown.json)")
+    args = parser.parse_args(argv)
     torch.set_num_threads(1)
     torch.set_flush_denormal(True)
     peak = matmul_peak(1)  # GFLOP/s
@@ -105,7 +107,7 @@ def main() -> None:
     full, fixed = whole(HIDDEN, BATCH), whole((8, 8), 8)
 
     rows = []
-    print(f"TD3 update, {HIDDEN[0]}-{HIDDEN[1]}, batch {BATCH}, float32, 1 thread; "
+    print(f"CPU: {record.cpu()['model']}; TD3 update, {HIDDEN[0]}-{HIDDEN[1]}, batch {BATCH}, float32, 1 thread; "
           f"measured fp32 matmul peak {peak:.0f} GFLOP/s\n")
     print("| phase | per update | µs per call | matmul GFLOP | µs at the matmul peak | measured / peak |")
     print("|---|---|---|---|---|---|")
@@ -122,11 +124,9 @@ def main() -> None:
     print(f"whole update, {HIDDEN[0]}-{HIDDEN[1]}, batch {BATCH}: {full:.0f} µs ({1e6 / full:.0f} updates/s, "
           f"{floor / full:.0%} of the matmul roofline)")
     print(f"whole update, 8-8, batch 8 (the fixed cost per update): {fixed:.0f} µs")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    OUT.write_text(json.dumps({"peak_gflops": peak, "phases": rows, "phases_sum_us": summed, "matmul_floor_us": floor,
-                               "update_us": full, "fixed_update_us": fixed,
-                               "load_average": list(os.getloadavg())}, indent=2) + "\n")
-    print(f"written: {OUT}")
+    record.write(args.out, __file__, {"peak_gflops": peak, "phases": rows, "phases_sum_us": summed,
+                                      "matmul_floor_us": floor, "update_us": full, "fixed_update_us": fixed,
+                                      "seconds": args.seconds, "rounds": args.rounds})
 
 
 if __name__ == "__main__":

@@ -74,10 +74,64 @@ def _our_weights(model) -> dict:
     return {"actor": actor, "critic": critic}
 
 
+def peer_record(seed: int, version: str) -> dict:
+    """What config.json records under ``peer``: the library, its version, every SB3 argument, the differences."""
+    settings = {k: v for k, v in SETTINGS.items() if k not in ("exploration_noise", "net_arch")}
+    return {"library": "stable-baselines3", "version": version, "class": "stable_baselines3.TD3",
+            "policy": "MlpPolicy",
+            "arguments": {**settings, "seed": seed,
+                          "action_noise": f"NormalActionNoise(mean=0, sigma={SETTINGS['exploration_noise']})",
+                          "policy_kwargs": {"net_arch": SETTINGS["net_arch"]}},
+            "differences": DIFFERENCES}
+
+
+def evaluator(folder, metadata: dict, eval_env, seed: int, eval_episodes: int, wall):
+    """Our evaluation of an SB3 model: ``eval_episodes`` deterministic episodes from the start states our runs
+    of ``seed`` use, appended to evaluations.csv with the progress recorded."""
+    seeds = evaluation_seeds(seed, eval_episodes)
+
+    def evaluate(model) -> None:
+        policy = lambda obs: model.predict(obs, deterministic=True)[0]  # noqa: E731
+        returns = np.array([run_episode(eval_env, policy, s).episode_return for s in seeds])
+        step = model.num_timesteps
+        folder.append_evaluation((step, float(returns.mean()), float(returns.std()),
+                                  ";".join(f"{r:.3f}" for r in returns), wall()))
+        folder.record_progress(metadata, "running", step, wall())
+        print(f"sb3-td3 seed {seed} step {step} eval {returns.mean():.1f} ({wall():.0f} s)", flush=True)
+
+    return evaluate
+
+
+def protocol(folder, evaluate, eval_every: int, wall):
+    """The SB3 callback of our protocol: training episodes as episodes.csv rows, and ``evaluate`` after each
+    evaluation step's update."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Protocol(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.episode, self.ret, self.length, self.evaluated = 0, 0.0, 0, 0
+
+        def _on_step(self) -> bool:
+            self.ret += float(self.locals["rewards"][0])
+            self.length += 1
+            if self.locals["dones"][0]:
+                self.episode += 1
+                folder.append_episode((self.episode, self.num_timesteps, round(self.ret, 6), self.length, wall()))
+                self.ret, self.length = 0.0, 0
+            return True
+
+        def _on_rollout_start(self) -> None:  # after train(): the update of the last step is done
+            if self.num_timesteps and self.num_timesteps % eval_every == 0 and self.num_timesteps > self.evaluated:
+                self.evaluated = self.num_timesteps
+                evaluate(self.model)
+
+    return Protocol()
+
+
 def train_seed(seed: int, total_steps: int, out: Path, eval_every: int, eval_episodes: int) -> Path:
     import stable_baselines3
     from stable_baselines3 import TD3
-    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
 
     folder = runs.RunFolder(out / f"seed{seed}")
@@ -88,57 +142,19 @@ def train_seed(seed: int, total_steps: int, out: Path, eval_every: int, eval_epi
     env, eval_env = make_env(ENV_ID), make_env(ENV_ID)
     spec = env_spec(env, ENV_ID)
     with folder.lock():
-        settings = {k: v for k, v in SETTINGS.items() if k not in ("exploration_noise", "net_arch")}
-        peer = {"library": "stable-baselines3", "version": stable_baselines3.__version__,
-                "class": "stable_baselines3.TD3", "policy": "MlpPolicy",
-                "arguments": {**settings, "seed": seed,
-                              "action_noise": f"NormalActionNoise(mean=0, sigma={SETTINGS['exploration_noise']})",
-                              "policy_kwargs": {"net_arch": SETTINGS["net_arch"]}},
-                "differences": DIFFERENCES}
-        folder.write_config(OURS, train_cfg, spec, peer=peer)
+        folder.write_config(OURS, train_cfg, spec, peer=peer_record(seed, stable_baselines3.__version__))
         folder.begin(train_cfg, stable_baselines3=stable_baselines3.__version__)
         folder.record_stretch("cpu", 0)
         metadata = folder.metadata()
         folder.write_records([], [])
-        seeds = evaluation_seeds(seed, eval_episodes)
         t0 = time.perf_counter()
         wall = lambda: round(time.perf_counter() - t0, 3)  # noqa: E731
-
-        def evaluate(model) -> None:
-            policy = lambda obs: model.predict(obs, deterministic=True)[0]  # noqa: E731
-            returns = np.array([run_episode(eval_env, policy, s).episode_return for s in seeds])
-            step = model.num_timesteps
-            folder.append_evaluation((step, float(returns.mean()), float(returns.std()),
-                                      ";".join(f"{r:.3f}" for r in returns), wall()))
-            folder.record_progress(metadata, "running", step, wall())
-            print(f"sb3-td3 seed {seed} step {step} eval {returns.mean():.1f} ({wall():.0f} s)", flush=True)
-
-        class Protocol(BaseCallback):
-            """Training episodes as episodes.csv rows; our evaluation after each eval step's update."""
-
-            def __init__(self):
-                super().__init__()
-                self.episode, self.ret, self.length, self.evaluated = 0, 0.0, 0, 0
-
-            def _on_step(self) -> bool:
-                self.ret += float(self.locals["rewards"][0])
-                self.length += 1
-                if self.locals["dones"][0]:
-                    self.episode += 1
-                    folder.append_episode((self.episode, self.num_timesteps, round(self.ret, 6), self.length, wall()))
-                    self.ret, self.length = 0.0, 0
-                return True
-
-            def _on_rollout_start(self) -> None:  # after train(): the update of the last step is done
-                if self.num_timesteps and self.num_timesteps % eval_every == 0 and self.num_timesteps > self.evaluated:
-                    self.evaluated = self.num_timesteps
-                    evaluate(self.model)
-
-        act_dim = spec.act_dim
-        noise = NormalActionNoise(np.zeros(act_dim), SETTINGS["exploration_noise"] * np.ones(act_dim))
+        evaluate = evaluator(folder, metadata, eval_env, seed, eval_episodes, wall)
+        noise = NormalActionNoise(np.zeros(spec.act_dim), SETTINGS["exploration_noise"] * np.ones(spec.act_dim))
+        settings = {k: v for k, v in SETTINGS.items() if k not in ("exploration_noise", "net_arch")}
         model = TD3("MlpPolicy", env, action_noise=noise, policy_kwargs=dict(net_arch=SETTINGS["net_arch"]),
                     seed=seed, verbose=0, **settings)
-        callback = Protocol()
+        callback = protocol(folder, evaluate, eval_every, wall)
         model.learn(total_timesteps=total_steps, callback=callback, progress_bar=False)
         if callback.evaluated < total_steps:  # the last step's update has no rollout after it
             evaluate(model)

@@ -20,7 +20,6 @@ pair costs no run of its own; ours stays in the scratch folder (its seed is in t
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -30,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import record  # (this folder is on sys.path: the script's own; it puts the repository root there too)
+from hw4lib.runs import load_run, machine_record
+from peer_sb3_td3 import refuse_used_folders
 
-from hw4lib.runs import load_run, machine_record  # noqa: E402
-from peer_sb3_td3 import refuse_used_folders  # noqa: E402  (this folder is on sys.path: the script's own)
+ROOT = record.ROOT
 
 WARMUP = 10_000  # uniform-random steps before the first update, in both (learning_starts)
 
@@ -48,7 +47,7 @@ def _rate(evaluations: dict, first: int, until: float) -> tuple[float, int]:
     return float((steps[end] - steps[start]) / (wall[end] - wall[start])), int(steps[end])
 
 
-def main(argv: list[str] | None = None) -> None:
+def parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     parser.add_argument("--seed", type=int, default=4, help="the seed of both runs")
@@ -63,8 +62,11 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--total-steps must exceed the {WARMUP:,} warm-up steps (the rates are taken after them)")
     if args.peer_out is not None:  # before ours starts, not after SB3's script refuses the same folder
         refuse_used_folders(parser, args.peer_out, [args.seed])
-    scratch = Path(tempfile.mkdtemp(prefix="peer-speed-"))
-    peer_out = args.peer_out.resolve() if args.peer_out is not None else scratch / "sb3"
+    return args
+
+
+def train_both(args: argparse.Namespace, scratch: Path, peer_out: Path) -> tuple[float, dict[str, float]]:
+    """Start ours and SB3's run at once, one torch thread each; the launch time and each one's seconds to finish."""
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     commands = {
         "ours": [sys.executable, "-m", "hw4lib", "train", "--algo", "td3", "--seed", str(args.seed),
@@ -73,12 +75,11 @@ def main(argv: list[str] | None = None) -> None:
         "sb3": [sys.executable, str(ROOT / "benchmarks" / "peer_sb3_td3.py"), "--seeds", str(args.seed),
                 "--total-steps", str(args.total_steps), "--out", str(peer_out)],
     }
-    load_before = os.getloadavg()
     began = time.time()
     procs = {name: subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
              for name, cmd in commands.items()}
     print(f"training both at once into {scratch} ({args.total_steps:,} steps each)", flush=True)
-    ended = {}
+    ended: dict[str, float] = {}
     try:
         while len(ended) < len(procs):
             for name, proc in procs.items():
@@ -92,29 +93,44 @@ def main(argv: list[str] | None = None) -> None:
         for proc in procs.values():
             if proc.poll() is None:
                 proc.kill()
-    folders = {"ours": scratch / "ours", "sb3": peer_out / f"seed{args.seed}"}
-    trained = {name: load_run(folder) for name, folder in folders.items()}
+    return began, ended
+
+
+def rates(trained: dict, ended: dict[str, float], total_steps: int) -> dict[str, dict]:
+    """Each run's env steps/s over its whole run and over the stretch where both were training."""
     both_until = min(ended.values())  # seconds since launch while both were training
     result = {}
     for name in trained:
         evaluations = trained[name].evaluations
-        whole = args.total_steps / evaluations["wall_time"][-1]
+        whole = total_steps / evaluations["wall_time"][-1]
         # a run's wall_time counts from its own start, after its imports: shift the launch clock to it
         started = ended[name] - evaluations["wall_time"][-1]
         together, reached = _rate(evaluations, WARMUP, both_until - started)
         result[name] = {"steps_per_second_whole_run": round(whole, 2),
                         "steps_per_second_side_by_side": round(together, 2),
                         "side_by_side_steps": [WARMUP, reached]}
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    scratch = Path(tempfile.mkdtemp(prefix="peer-speed-"))
+    peer_out = args.peer_out.resolve() if args.peer_out is not None else scratch / "sb3"
+    load_before = os.getloadavg()
+    began, ended = train_both(args, scratch, peer_out)
+    trained = {name: load_run(folder) for name, folder in
+               {"ours": scratch / "ours", "sb3": peer_out / f"seed{args.seed}"}.items()}
+    result = rates(trained, ended, args.total_steps)
     ratio = result["ours"]["steps_per_second_side_by_side"] / result["sb3"]["steps_per_second_side_by_side"]
-    record = {"date": time.strftime("%Y-%m-%d", time.gmtime(began)),
-              "git_commit": trained["ours"].metadata["git_commit"],  # as the runs recorded it
-              "machine": {**machine_record(torch_threads=1), "load_average_before": load_before,
-                          "load_average_after": os.getloadavg()},
-              "seed": args.seed, "total_steps": args.total_steps, "runs": result,
-              "ratio_ours_over_sb3_side_by_side": round(ratio, 3)}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(record, indent=2) + "\n")
-    print(f"\n{record['machine']['cpu']}, {record['date']}, commit {record['git_commit'][:7]}, seed {args.seed}\n")
+    machine = {**machine_record(torch_threads=1), "load_average_before": load_before,
+               "load_average_after": os.getloadavg()}
+    commit = trained["ours"].metadata["git_commit"]  # as the runs recorded it
+    record.write(args.out, __file__, {
+        "date": time.strftime("%Y-%m-%d", time.gmtime(began)), "git_commit": commit, "machine": machine,
+        "seed": args.seed, "total_steps": args.total_steps, "runs": result,
+        "ratio_ours_over_sb3_side_by_side": round(ratio, 3)})
+    print(f"\n{machine['cpu']}, {time.strftime('%Y-%m-%d', time.gmtime(began))}, commit {commit[:7]}, "
+          f"seed {args.seed}\n")
     print("| run | env steps/s, whole run | env steps/s, both training | steps of that stretch |")
     print("|---|---|---|---|")
     for name, r in result.items():

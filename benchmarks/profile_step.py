@@ -9,14 +9,12 @@ update's operators. SBX: its ``train()`` (one gradient step, blocking until XLA 
 ``predict`` + env step. Pinned to one core, one thread everywhere; writes
 benchmarks/results/step_profile.json.
 
-    .venv/bin/python benchmarks/profile_step.py [--core 1] [--steps 400]
+    .venv/bin/python benchmarks/profile_step.py [--core 1] [--steps 400] [--no-sbx] [--out F]
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import os
 import statistics
 import sys
@@ -29,9 +27,25 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
+def soft_pairs(agent) -> list[tuple[list, list]]:
+    """(target, online) tensors of the soft updates as ``agent.update`` steps them, φ_tar then θ_tar: on the
+    manual path each network's parameters are views of one flat tensor (one kernel per network), so that
+    tensor, seen through the parameters' shared storage; on the autograd path the parameters themselves."""
+    import torch
+
+    def tensors(net) -> list:
+        params = list(net.parameters())
+        if len({p.untyped_storage().data_ptr() for p in params}) > 1:
+            return params
+        p = params[0]
+        return [torch.empty(0, dtype=p.dtype, device=p.device).set_(p.untyped_storage())]
+
+    return [(tensors(agent.critic_target), tensors(agent.critic)),
+            (tensors(agent.actor_target), tensors(agent.actor))]
+
+
 def ours(path: str, steps: int, hidden: tuple[int, ...]) -> dict:
     import numpy as np
-    import torch
 
     from bench_peers import SETTINGS
     from hw4lib import TD3Config, make_agent
@@ -48,6 +62,7 @@ def ours(path: str, steps: int, hidden: tuple[int, ...]) -> dict:
     rng = np.random.default_rng(0)
     obs, _ = env.reset(seed=0)
     times: dict[str, list[float]] = {}
+    pairs = soft_pairs(agent)
 
     def timed(name, fn, *args):
         t = time.perf_counter()
@@ -68,7 +83,7 @@ def ours(path: str, steps: int, hidden: tuple[int, ...]) -> dict:
             if agent.actor_update_due():
                 timed("actor gradients", agent.actor_grads, batch)
                 timed("actor Adam", agent.actor_opt.step)
-                timed("soft updates", lambda: [soft_update(t, o, agent.config.tau) for t, o in agent._soft_pairs])
+                timed("soft updates", lambda: [soft_update(t, o, agent.config.tau) for t, o in pairs])
             timed("losses to floats", lambda: {k: float(v) for k, v in info.items()})
             yield  # the next contender's step: slow and fast spells of a shared machine hit all alike
         else:  # the warm-up: uniform actions, no updates
@@ -77,16 +92,19 @@ def ours(path: str, steps: int, hidden: tuple[int, ...]) -> dict:
             buffer.add(obs, unit, reward, next_obs, term)
         obs = env.reset()[0] if term or trunc else next_obs
     per_step = {name: sum(v) / steps * 1e6 for name, v in times.items()}  # µs per env step
-    torch_ops = None
-    if path == "manual":
-        from torch.profiler import ProfilerActivity, profile
-
-        with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
-            for _ in range(40):
-                agent.update(buffer.sample(s["batch_size"]))
-        torch_ops = prof.key_averages(group_by_input_shape=True).table(
-            sort_by="self_cpu_time_total", row_limit=20, max_name_column_width=28, max_shapes_column_width=56)
+    torch_ops = profiler_table(agent, buffer, s["batch_size"]) if path == "manual" else None
     return {"us_per_step": per_step, "total_us": sum(per_step.values()), "profiler_table": torch_ops}
+
+
+def profiler_table(agent, buffer, batch_size: int) -> str:
+    """torch.profiler's operator table (by input shape) over 40 updates."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=True) as prof:
+        for _ in range(40):
+            agent.update(buffer.sample(batch_size))
+    return prof.key_averages(group_by_input_shape=True).table(
+        sort_by="self_cpu_time_total", row_limit=20, max_name_column_width=28, max_shapes_column_width=56)
 
 
 def sbx(steps: int, hidden: tuple[int, ...]) -> dict:
@@ -120,14 +138,48 @@ def sbx(steps: int, hidden: tuple[int, ...]) -> dict:
             "total_us": (statistics.mean(act) + statistics.mean(train)) * 1e6}
 
 
-def main() -> None:
+def parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--core", type=int, default=1, help="the core to pin to (default: 1)")
     parser.add_argument("--steps", type=int, default=400, help="measured training steps each (default: 400)")
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256], help="hidden widths (default: 256 256)")
     parser.add_argument("--no-sbx", action="store_true", help="ours only")
-    args = parser.parse_args()
-    from bench_peers import ONE_THREAD, cpu_model
+    parser.add_argument("--out", type=Path, default=OUT, help=f"JSON file (default: {OUT.relative_to(ROOT)})")
+    return parser.parse_args(argv)
+
+
+def in_turn(stepping: dict) -> dict:
+    """Run the contenders' generators one training step each in turn; name -> what each returned."""
+    found = {}
+    while stepping:
+        for name, contender in list(stepping.items()):
+            try:
+                next(contender)
+            except StopIteration as done:
+                found[name] = done.value
+                del stepping[name]
+    return found
+
+
+def table(found: dict, head: str, floor_us: float) -> str:
+    lines = [head, "", "| µs per training step | ours, manual | ours, autograd |", "|---|---|---|"]
+    for name in found["manual"]["us_per_step"]:
+        lines.append(f"| {name} | {found['manual']['us_per_step'][name]:.0f} | "
+                     f"{found['autograd']['us_per_step'].get(name, float('nan')):.0f} |")
+    manual, autograd = found["manual"]["total_us"], found["autograd"]["total_us"]
+    lines.append(f"| **whole step** | **{manual:.0f}** | **{autograd:.0f}** |")
+    lines.append(f"| matrix products' floor of the update, at the 256³ mm speed | {floor_us:.0f} | {floor_us:.0f} |")
+    if "sbx" in found:
+        lines += ["", "| µs per training step | SBX |", "|---|---|"]
+        lines += [f"| {k} | {v:.0f} |" for k, v in found["sbx"]["us_per_step"].items()]
+        lines.append(f"| **whole step** | **{found['sbx']['total_us']:.0f}** |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(argv)
+    import record
+    from bench_peers import ONE_THREAD
     from bench_train import matmul_peak, update_flops
 
     os.environ.update(ONE_THREAD)  # before jax is imported; torch's own thread count below
@@ -143,36 +195,15 @@ def main() -> None:
     stepping = {"manual": ours("manual", args.steps, hidden), "autograd": ours("autograd", args.steps, hidden)}
     if not args.no_sbx:
         stepping["sbx"] = sbx(args.steps, hidden)
-    found = {}
-    while stepping:  # one training step of each contender in turn
-        for name, contender in list(stepping.items()):
-            try:
-                next(contender)
-            except StopIteration as done:
-                found[name] = done.value
-                del stepping[name]
-    lines = [f"CPU: {cpu_model()}, core {args.core}; load average before {load[0]:.2f}; TD3 "
-             f"{'-'.join(map(str, hidden))}, batch 256; 256³ torch.mm {speed:.0f} GFLOP/s here", "",
-             "| µs per training step | ours, manual | ours, autograd |", "|---|---|---|"]
-    for name in found["manual"]["us_per_step"]:
-        lines.append(f"| {name} | {found['manual']['us_per_step'][name]:.0f} | "
-                     f"{found['autograd']['us_per_step'].get(name, float('nan')):.0f} |")
-    manual, autograd = found["manual"]["total_us"], found["autograd"]["total_us"]
-    lines.append(f"| **whole step** | **{manual:.0f}** | **{autograd:.0f}** |")
-    lines.append(f"| matrix products' floor of the update, at the 256³ mm speed | {floor_us:.0f} | {floor_us:.0f} |")
-    if "sbx" in found:
-        lines += ["", "| µs per training step | SBX |", "|---|---|"]
-        lines += [f"| {k} | {v:.0f} |" for k, v in found["sbx"]["us_per_step"].items()]
-        lines.append(f"| **whole step** | **{found['sbx']['total_us']:.0f}** |")
-    table = "\n".join(lines)
-    print(table + "\n\n" + found["manual"]["profiler_table"])
-    OUT.write_text(json.dumps({"cpu": cpu_model(), "core": args.core, "load_average_before": load,
-                               "load_average_after": os.getloadavg(),
-                               "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-                               "git_commit": os.popen(f"git -C {ROOT} rev-parse --short HEAD").read().strip(),
-                               "hidden_sizes": hidden, "mm_256_gflops": speed, "update_flops_floor_us": floor_us,
-                               "found": found, "table": table}, indent=2) + "\n")
-    print(f"\nwrote {OUT.relative_to(ROOT)}")
+    found = in_turn(stepping)
+    cpu = record.cpu()["model"]
+    shown = table(found, f"CPU: {cpu}, core {args.core}; load average before {load[0]:.2f}; TD3 "
+                  f"{'-'.join(map(str, hidden))}, batch 256; 256³ torch.mm {speed:.0f} GFLOP/s here", floor_us)
+    print(shown + "\n\n" + found["manual"]["profiler_table"])
+    record.write(args.out, __file__, {"core": args.core, "load_average_before": load,
+                                      "load_average_after": os.getloadavg(), "hidden_sizes": hidden,
+                                      "mm_256_gflops": speed, "update_flops_floor_us": floor_us, "found": found,
+                                      "table": shown})
 
 
 if __name__ == "__main__":

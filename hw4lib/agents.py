@@ -10,7 +10,10 @@ Algorithm 2 changes:
 
 The gradients of the two losses come from autograd (``update_path='autograd'``, the losses below) or from
 their hand-derived backward (``'manual'``, ``handgrad.py``, the default for float32): the same equations and
-the same steps, the second with less time outside the matrix products.
+the same steps, the second with less time outside the matrix products. What one reads here is what runs:
+an agent on the hand-derived route first checks, on one batch drawn for the purpose, that its gradients are
+those of ``critic_loss`` and ``actor_loss`` as written (``check_hand_derived``); an edit of the losses that
+handgrad.py does not follow stops the run at its start, in one line naming ``--update-path autograd``.
 
 The agent never touches files, envs or progress bars; ``train`` owns those.
 """
@@ -25,6 +28,7 @@ from .buffer import Batch
 from .config import DDPGConfig, TD3Config
 from .envs import ActionScaler, EnvSpec
 from .errors import UsageError
+from .machine import resolve_route
 from .networks import Actor, Critic, frozen_copy, soft_update
 
 
@@ -35,9 +39,9 @@ class DDPG:
 
     def __init__(self, spec: EnvSpec, config: DDPGConfig, seed: int = 0, device: str | torch.device = "cpu"):
         self.spec = spec
-        self.config = config
-        self.manual = config.update_path != "autograd"  # hand-derived gradients (handgrad.py)
         self.device = torch.device(device)
+        self.config = config = resolve_route(config, self.device.type)  # "auto" taken: what this agent computes
+        self.manual = config.update_path == "manual"  # hand-derived gradients (handgrad.py)
         self.scaler = ActionScaler(spec.action_low, spec.action_high)
         with torch.random.fork_rng(devices=[]):  # seed the init without touching the global RNG
             torch.manual_seed(seed)  # initialised on the CPU on every device: the same θ and φ everywhere
@@ -63,6 +67,8 @@ class DDPG:
         self.rng = np.random.default_rng(seed)                       # exploration noise N(0, σ²I)
         self.generator = torch.Generator(self.device).manual_seed(seed + 1)  # target smoothing noise (TD3)
         self.updates = 0                                             # critic updates so far: t in "t mod n"
+        if self.manual:
+            check_hand_derived(self)
 
     # ---- acting ---------------------------------------------------------
     def act_unit(self, obs: np.ndarray, explore: bool) -> np.ndarray:
@@ -199,6 +205,54 @@ class TD3(DDPG):
 
     def actor_update_due(self) -> bool:
         return self.updates % self.config.policy_delay == 0  # t mod n = 0
+
+
+# ---- the hand-derived route against the losses as written ---------------------
+HAND_DERIVED_TOLERANCE = 1e-3  # relative; float32 rounding of the two routes differs by about 1e-6
+
+
+def check_hand_derived(agent: DDPG, batch_size: int = 64) -> None:
+    """Refuse, in one line, an agent whose hand-derived gradients (handgrad.py) are not those of its
+    ``critic_loss`` and ``actor_loss`` by autograd, on one batch drawn from its own generator for the purpose
+    (rewards spread over [-5, 5], so a changed loss shape shows). Nothing of the agent changes: its parameters,
+    its generators' states and its gradient buffers are as before."""
+    gen = torch.Generator().manual_seed(20261224)
+    spec, M = agent.spec, batch_size
+
+    def draw(*shape: int, scale: float = 1.0) -> torch.Tensor:
+        return ((torch.rand(*shape, generator=gen) * 2 - 1) * scale).to(agent.device)
+
+    batch = Batch(draw(M, spec.obs_dim, scale=2.0), draw(M, spec.act_dim), draw(M, scale=5.0),
+                  draw(M, spec.obs_dim, scale=2.0), (draw(M) > 0.6).float())
+    smoothing = agent.generator.get_state()  # TD3's target noise: the same draw for both routes, then put back
+    worst = []
+    for name, loss_of, manual_grads, net in (
+            ("critic_loss", agent.critic_loss, lambda: handgrad.critic_grads(agent.critic, batch,
+                                                                             agent.td_target(batch)), agent.critic),
+            ("actor_loss", agent.actor_loss, lambda: handgrad.actor_grads(agent.actor, agent.critic, batch),
+             agent.actor)):
+        params = list(net.parameters())
+        onednn = agent.actor.onednn, agent.critic.onednn
+        agent.actor.onednn = agent.critic.onednn = False  # autograd knows torch's products, not oneDNN's
+        try:
+            reference = torch.autograd.grad(loss_of(batch)[0], params, allow_unused=True)
+        finally:
+            agent.actor.onednn, agent.critic.onednn = onednn
+        agent.generator.set_state(smoothing)
+        manual_grads()
+        agent.generator.set_state(smoothing)
+        ref = torch.cat([(torch.zeros_like(p) if g is None else g).flatten() for p, g in zip(params, reference)])
+        got = torch.cat([p.grad.flatten() for p in params])
+        for p in params:
+            p.grad.zero_()  # in place: the flat gradient buffers stay the ones Adam holds
+        worst.append((float((got - ref).norm() / ref.norm().clamp_min(1e-12)), name))
+    difference, name = max(worst)
+    if not difference <= HAND_DERIVED_TOLERANCE:
+        raise UsageError(
+            f"the hand-derived update (handgrad.py) no longer computes the gradient of {type(agent).__name__}."
+            f"{name} in agents.py (relative difference {difference:.1e} on a test batch): to train the losses as "
+            f"written, use --update-path autograd (DDPGConfig(update_path='autograd')); for the fast route, "
+            f"derive the edit's backward in handgrad.py")
 
 
 def make_agent(spec: EnvSpec, config: DDPGConfig, seed: int = 0, device: str | torch.device = "cpu") -> DDPG:

@@ -1,6 +1,8 @@
-"""Numbers from run folders: interval estimates over runs, the tables' scores, arms against their references,
-and the one ``summary`` of a results tree. It returns arrays and dataclasses; ``tables`` formats them,
-``plotting`` draws them, and measurements that run a trained policy again live in ``rollout``.
+"""Numbers from runs: interval estimates over runs, the tables' scores, arms against their references, and
+the one ``summary`` of a results tree's groups. It takes arrays and loaded runs (``runs.Run``), returns
+numbers, arrays and dataclasses, and opens no file: ``groups`` finds and names the run folders of a tree,
+``tables`` formats what comes out, ``plotting`` draws it, and measurements that run a trained policy again
+live in ``rollout``.
 
 Few seeds are reported as Agarwal et al. (2021, "Deep RL at the Edge of the Statistical Precipice", the
 rliable library) recommend: the interquartile mean (IQM), 95% percentile bootstrap intervals over runs,
@@ -12,23 +14,41 @@ with fewer than five the tables and bands give the range over the runs instead (
 
 from __future__ import annotations
 
-import itertools
-import os
-import re
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, fields
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats
 
 from .config import differences
-from .runs import Run, load_runs, trained_so_far, up_to
+from .protocol import GOAL, SPREAD_LAST_STEPS, SPREAD_THRESHOLD
+from .runs import Run, trained_so_far, up_to
 
 BOOTSTRAP_SEED = 0
-BOOTSTRAP_RESAMPLES = 10_000
+BOOTSTRAP_RESAMPLES = 10_000  # an interval over runs: the tables' and the comparisons'
+BAND_RESAMPLES = 2_000        # a band around a curve: one interval per evaluation step, hundreds per figure
+# The registered rule for the exploring actor (results/README.md): switch to the online actor only if the paired
+# t over RULE_PAIRS seed pairs is at least the two-sided 95% critical value of Student's t with RULE_PAIRS - 1
+# degrees of freedom, t_{0.975, 9} = 2.262, registered to two decimals.
+RULE_PAIRS = 10
+
+
+def _stats():
+    """scipy.stats, imported on first use: it takes 0.4 s, which every CLI verb would pay at start otherwise
+    (training, resume and render compute no statistics)."""
+    from scipy import stats
+
+    return stats
+
+
+def critical_t(pairs: int, confidence: float = 0.95) -> float:
+    """The two-sided critical value of the paired t over ``pairs`` seed pairs: Student's t at (1 + confidence) / 2
+    with ``pairs - 1`` degrees of freedom (4.30, 2.78 and 2.26 for 3, 5 and 10 pairs at 95%)."""
+    return float(_stats().t.ppf((1 + confidence) / 2, pairs - 1))
+
+
+RULE_T = 2.26  # round(critical_t(RULE_PAIRS), 2), written out: scipy.stats is imported on first use (_stats)
 SCORE_NAMES = ("final eval", "last three")
 # Under five runs a 95% percentile bootstrap interval is about [min, max] and covers far less than 95%,
 # so the tables and bands show the range over the runs there, named as such.
@@ -36,7 +56,7 @@ MIN_RUNS_FOR_CI = 5
 CI, RANGE = "95% CI", "range"
 
 
-def _require(runs: Sequence[Run]) -> None:
+def require_runs(runs: Sequence[Run]) -> None:
     if not runs:
         raise ValueError("no runs: load_runs found no run folder (train first, e.g. `make train`)")
 
@@ -45,7 +65,7 @@ def _require(runs: Sequence[Run]) -> None:
 def iqm(x: ArrayLike, axis: int | None = None) -> float | np.ndarray:
     """Interquartile mean: the mean of the middle 50% of runs (``trim_mean`` cuts a quarter,
     rounded down, from each end: 2 of 10 runs, 1 of 5), robust to one outlying seed."""
-    return stats.trim_mean(np.asarray(x, dtype=float), 0.25, axis=axis)
+    return _stats().trim_mean(np.asarray(x, dtype=float), 0.25, axis=axis)
 
 
 def bootstrap_ci(x: ArrayLike | tuple[ArrayLike, ...], statistic: Callable[..., np.ndarray] = iqm, *,
@@ -58,7 +78,7 @@ def bootstrap_ci(x: ArrayLike | tuple[ArrayLike, ...], statistic: Callable[..., 
     samples = tuple(np.asarray(s, dtype=float) for s in (x if isinstance(x, tuple) else (x,)))
     if min(s.size for s in samples) < 2:
         return float("nan"), float("nan")
-    ci = stats.bootstrap(samples, statistic, paired=False, method="percentile", confidence_level=confidence,
+    ci = _stats().bootstrap(samples, statistic, paired=False, method="percentile", confidence_level=confidence,
                          n_resamples=n_resamples, rng=seed, vectorized=True).confidence_interval
     low, high = np.asarray(ci.low), np.asarray(ci.high)
     return (float(low), float(high)) if low.ndim == 0 else (low, high)
@@ -97,7 +117,7 @@ def paired_t(arm: ArrayLike, reference: ArrayLike) -> PairedT:
     arm, reference = np.asarray(arm, dtype=float), np.asarray(reference, dtype=float)
     d = arm - reference
     std = float(d.std(ddof=1)) if d.size > 1 else float("nan")
-    t, p = stats.ttest_rel(arm, reference) if std > 0 else (np.nan, np.nan)
+    t, p = _stats().ttest_rel(arm, reference) if std > 0 else (np.nan, np.nan)
     return PairedT(d.size, float(d.mean()), std, float(t), float(p))
 
 
@@ -149,7 +169,7 @@ def moving_average(values: np.ndarray, window: int) -> np.ndarray:
     return (cumsum[idx] - cumsum[lo]) / (idx - lo)
 
 
-def bootstrap_band(values: np.ndarray, *, confidence: float = 0.95, n_resamples: int = 2000,
+def bootstrap_band(values: np.ndarray, *, confidence: float = 0.95, n_resamples: int = BAND_RESAMPLES,
                    seed: int = BOOTSTRAP_SEED) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean and percentile bootstrap band (``bootstrap_ci`` of the mean) over seeds, point by point.
 
@@ -169,7 +189,7 @@ def bootstrap_band(values: np.ndarray, *, confidence: float = 0.95, n_resamples:
     return mean, low, high
 
 
-def evaluation_summary(runs: Sequence[Run], *, confidence: float = 0.95, n_resamples: int = 2000,
+def evaluation_summary(runs: Sequence[Run], *, confidence: float = 0.95, n_resamples: int = BAND_RESAMPLES,
                        seed: int = BOOTSTRAP_SEED) -> dict[str, np.ndarray]:
     """Per evaluation step: mean over seeds of ``mean_return``, its band, and how many seeds have that
     step (a run still going, or one not extended, has fewer steps than the others). The band is the
@@ -207,7 +227,7 @@ def runs_at(runs: Sequence[Run], step: int | None) -> list[Run]:
     """The runs that reached ``step``, as they stood there (None: the runs as they are), those without an
     evaluation left out: an estimate at a step leaves out a run still short of it (one seed at 30k would
     pull a 300k IQM down); ``n`` in the tables says how many."""
-    cut = runs if step is None else [up_to(run, step) for run in runs if trained_so_far(run)[0] >= step]
+    cut = runs if step is None else [up_to(run, step) for run in runs if trained_so_far(run).steps >= step]
     return [run for run in cut if len(run.evaluations["step"])]
 
 
@@ -218,15 +238,23 @@ def run_scores(runs: Sequence[Run], step: int | None = None) -> tuple[np.ndarray
     return final_returns(cut), np.array([window_mean(run, int(run.evaluations["step"][-1])) for run in cut])
 
 
-def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episodes: int = 10) -> list[dict[str, Any]]:
-    """One row per seed, then a row of mean and sample std over seeds (``seed`` = "mean ± std", (mean, std)
+@dataclass(frozen=True)
+class ResultsTable:
+    """``results_table``'s rows: one per seed, and one of the mean and sample std over the seeds."""
+
+    seeds: list[dict[str, Any]]
+    summary: dict[str, Any]   # ``seed`` = "mean ± std", (mean, std) pairs, ``reached`` = "k/n"
+
+
+def results_table(runs: Sequence[Run], threshold: float = GOAL, *, last_episodes: int = 10) -> ResultsTable:
+    """One row per seed, and a row of mean and sample std over seeds (``seed`` = "mean ± std", (mean, std)
     pairs, the threshold columns over the seeds that reached it, ``reached`` = "k/n").
 
     Per seed: ``final_step``/``final_return``, the last evaluation (mean of its deterministic episodes);
     ``best_return``/``best_step``, the highest; ``training_return``, the mean of the last ``last_episodes``
     training episodes; ``steps_to_threshold``/``time_to_threshold``, the step and wall time of the first
     evaluation at or above ``threshold`` (None: not reached); ``total_steps`` and ``wall_time`` trained."""
-    _require(runs)
+    require_runs(runs)
     rows: list[dict[str, Any]] = []
     for run in runs:
         ev, returns = run.evaluations, np.asarray(run.episodes["return"], dtype=float)
@@ -249,7 +277,7 @@ def results_table(runs: Sequence[Run], threshold: float = 1500.0, *, last_episod
                 "time_to_threshold", "total_steps", "wall_time"):
         values = np.array([r[key] for r in rows if r[key] is not None], dtype=float)
         summary[key] = _mean_std(values) if len(values) else None
-    return rows + [summary]
+    return ResultsTable(rows, summary)
 
 
 @dataclass(frozen=True)
@@ -267,13 +295,14 @@ class Spread:
         return int((self.values >= self.threshold).sum())
 
 
-def evaluation_spread(runs: Sequence[Run], last_steps: int = 100_000, threshold: float = 2500.0) -> list[Spread]:
+def evaluation_spread(runs: Sequence[Run], last_steps: int = SPREAD_LAST_STEPS,
+                      threshold: float = SPREAD_THRESHOLD) -> list[Spread]:
     """Per seed: the deterministic evaluations of the run's last ``last_steps`` env steps, then all seeds
     pooled (with more than one run). A final evaluation is one draw from this spread."""
-    _require(runs)
+    require_runs(runs)
     rows = []
     for run in runs:
-        ev, end = run.evaluations, trained_so_far(run)[0]
+        ev, end = run.evaluations, trained_so_far(run).steps
         values = np.asarray(ev["mean_return"], dtype=float)[np.asarray(ev["step"]) > end - last_steps]
         rows.append(Spread(run.train_config.seed, max(end - last_steps, 0), end, values, threshold))
     if len(runs) > 1:
@@ -318,27 +347,18 @@ def ablation(name: str, arm_runs: Sequence[Run], reference: Sequence[Run], at_st
     the seeds of both that reached it. Seeds without a reference run or an evaluation yet are left out, so
     the comparison stays paired; None when no seed is left."""
     def reached(run: Run) -> bool:
-        return at_step is None or trained_so_far(run)[0] >= at_step
+        return at_step is None or trained_so_far(run).steps >= at_step
 
     by_seed = {run.train_config.seed: run for run in reference if reached(run)}
     arm = [run for run in arm_runs if run.train_config.seed in by_seed and len(run.evaluations["step"])
            and reached(run)]
     if not arm:
         return None
-    budget = at_step if at_step is not None else min(trained_so_far(run)[0] for run in arm)
+    budget = at_step if at_step is not None else min(trained_so_far(run).steps for run in arm)
     reference_config = by_seed[arm[0].train_config.seed].agent_config
     return Ablation(name, differences(reference_config, arm[0].agent_config), budget,
                     [up_to(by_seed[run.train_config.seed], budget) for run in arm], [up_to(run, budget) for run in arm],
                     reference_name)
-
-
-def ablations(reference: Sequence[Run], arm_dirs: Sequence[str | Path], at_step: int | None = None,
-              reference_name: str = "reference") -> list[Ablation]:
-    """Each arm folder (of seed runs, as ``grids.pairings`` names them) against ``reference``; arms with no
-    seed to compare left out."""
-    _require(reference)
-    found = [ablation(Path(d).name, load_runs(d), reference, at_step, reference_name) for d in arm_dirs]
-    return [a for a in found if a is not None]
 
 
 # ---- interval estimates and improvements -------------------------------------------
@@ -437,170 +457,7 @@ def improvements(comparisons: Sequence[tuple[str, Sequence[Run], Sequence[Run], 
     return found
 
 
-# ---- the summary of a results tree -------------------------------------------------
-# TrainConfig fields that say how long and how a run ran, not what it learned: runs that differ only in these
-# are one group's (a run extended to more steps, resumed on another device or with another thread count)
-HOW_IT_RAN = ("seed", "total_steps", "checkpoint_every", "torch_threads", "flush_denormals", "device")
-_SEPARATORS = "-_."
-
-
-def settings(run: Run) -> tuple[Any, ...]:
-    """What groups loose runs: the algorithm, the agent config and the train config but ``HOW_IT_RAN`` (the
-    env id, the evaluation interval and episodes stay: they decide what the scores mean)."""
-    train = tuple((f.name, getattr(run.train_config, f.name)) for f in fields(run.train_config)
-                  if f.name not in HOW_IT_RAN)
-    return run.algo, run.agent_config, train
-
-
-def _setting_differences(a: Run, b: Run) -> dict[str, tuple[Any, Any]]:
-    found = differences(a.agent_config, b.agent_config)
-    found.update((k, v) for k, v in differences(a.train_config, b.train_config).items() if k not in HOW_IT_RAN)
-    return found
-
-
-@dataclass(frozen=True)
-class SettingsGroup:
-    """A group that ``find_groups`` made of run folders lying directly under its root, by ``settings``."""
-
-    name: str
-    runs: list[Run]         # one run per seed, in seed order
-    note: str = ""          # why it stands apart: a seed repeated, or how its settings differ from a namesake's
-
-    @property
-    def folders(self) -> list[str]:
-        return [run.run_dir.name for run in self.runs]
-
-
-@dataclass(frozen=True)
-class Groups:
-    """What ``find_groups`` found under a root: name -> runs (arms included), the (arm, reference) pairs, and
-    the groups made of loose run folders by their settings, in the order they were named."""
-
-    groups: dict[str, list[Run]]
-    pairs: list[tuple[str, str]]
-    by_settings: list[SettingsGroup] = field(default_factory=list)
-
-
-def _stem(run: Run) -> str:
-    """The run folder's name without a last part that names its seed: ``td3-s0`` -> ``td3``, ``seed3`` -> ""."""
-    return re.sub(rf"(^|[{_SEPARATORS}])(s|seed)?{run.train_config.seed}$", "", run.run_dir.name, flags=re.I)
-
-
-def _common_stem(names: Sequence[str]) -> str:
-    """The leading parts (between ``-``, ``_``, ``.``) that all ``names`` share: ``td3``, ``td3`` -> ``td3``."""
-    prefix = os.path.commonprefix(list(names))
-    if any(len(name) > len(prefix) and name[len(prefix)] not in _SEPARATORS for name in names):
-        prefix = prefix[:max(prefix.rfind(c) for c in _SEPARATORS) + 1]  # a part cut in the middle is not shared
-    return prefix.rstrip(_SEPARATORS)
-
-
-def _group_name(runs: Sequence[Run], root: Path, taken: set[str]) -> str:
-    stem = _common_stem([_stem(run) for run in runs])
-    env = runs[0].train_config.env_id.replace(":", "_").replace("/", "_")
-    seeds_alone = all(not _stem(run) for run in runs)  # seed0, seed1: the folder holding them names them
-    candidates = [stem] if stem else ([root.resolve().name] if seeds_alone else []) + [f"{runs[0].algo}-{env}"]
-    return next((name for name in candidates if name and name not in taken), None) or next(
-        name for k in itertools.count(2) if (name := f"{candidates[0]}-{k}") not in taken)
-
-
-def _settings_groups(root: Path, taken: Mapping[str, Sequence[Run]]) -> list[SettingsGroup]:
-    """The run folders directly under ``root`` grouped by ``settings``: runs of one algorithm, env and settings
-    are one group, one run per seed; a run whose seed the group has already starts a second group of the same
-    settings (the runs taken in folder-name order), so no seed is counted twice and none is dropped. A group is
-    named after its folders' common stem (their names without the seed part: ``td3-s0``, ``td3-s1`` ->
-    ``td3``); with none, after ``root`` where the names are seeds alone (``seed0``, ``seed1``), else
-    ``<algo>-<env>``; with ``-2``, ``-3``, ... where the name is taken (by a folder of seed runs, an arm or
-    another group). Runs that share a folder group's settings are not pooled with it: a note says so. Runs that
-    a group holds already (``root`` a sweep's folder, whose grid names its seed runs) are left to it."""
-    held = {run.run_dir.resolve() for runs in taken.values() for run in runs}
-    loose = [run for p in sorted(root.iterdir()) if p.resolve() not in held
-             and (run := _run_or_none(p)) is not None] if root.is_dir() else []
-    layers: dict[tuple[Any, ...], list[list[Run]]] = {}  # settings -> groups, one run per seed in each
-    for run in sorted(loose, key=lambda r: r.run_dir.name):
-        groups = layers.setdefault(settings(run), [])
-        free = next((g for g in groups if run.train_config.seed not in {r.train_config.seed for r in g}), None)
-        if free is None:
-            groups.append(free := [])
-        free.append(run)
-    names = set(taken)
-    folder_settings = {name: settings(runs[0]) for name, runs in taken.items()
-                       if runs and len({settings(run) for run in runs}) == 1}
-    found: list[SettingsGroup] = []
-    for key, groups in layers.items():
-        first = ""
-        for group in groups:
-            runs = sorted(group, key=lambda r: (r.train_config.seed, str(r.run_dir)))
-            name = _group_name(runs, root, names)
-            names.add(name)
-            same = [g for g, other in folder_settings.items() if other == key]
-            near = next((g for g in found if (g.runs[0].algo, g.runs[0].train_config.env_id)
-                         == (runs[0].algo, runs[0].train_config.env_id)), None)
-            if first:
-                seeds = sorted({r.train_config.seed for r in runs} & {r.train_config.seed for r in groups[0]})
-                note = (f"the settings of {first}, whose seed{'s' * (len(seeds) > 1)} {', '.join(map(str, seeds))} "
-                        "it repeats: a group of its own, not pooled")
-            elif same:
-                note = f"the settings of {', '.join(same)} (a folder of seed runs), not pooled with it"
-            elif near is not None:
-                note = f"differs from {near.name} in " + ", ".join(
-                    f"{k} {a} -> {b}" for k, (a, b) in _setting_differences(near.runs[0], runs[0]).items())
-            else:
-                note = ""
-            first = first or name
-            found.append(SettingsGroup(name, runs, note))
-    return found
-
-
-def find_groups(root: str | Path) -> Groups:
-    """The groups of a results tree, its (arm, reference) pairs and how its loose run folders were grouped.
-
-    - each folder under ``root`` holding seed runs (``td3/seed0``, ``ddpg/seed0``; those under ``peers/``
-      too) is a group named after it;
-    - each arm that a grid kept under ``root`` pairs with a reference (``grids.pairings``) is a group of its
-      own; a sweep's own folder (no groups at its top) gives its grid's arms and references;
-    - the run folders lying directly under ``root`` (the README's ``runs/td3-s0``, ``runs/td3-s1``,
-      ``runs/ddpg-s0``) are grouped by algorithm, env and settings, seed and budget aside
-      (``_settings_groups``, which names them); a run no other run shares its settings with is a group of
-      one, so every run folder under ``root`` is in some group."""
-    from .grids import pairings
-
-    root = Path(root)
-    folders = [p for p in sorted(root.iterdir()) if p.is_dir()] if root.is_dir() else []
-    folders += [p for p in sorted((root / "peers").iterdir()) if p.is_dir()] if (root / "peers").is_dir() else []
-    groups = {p.name: runs for p in folders if (runs := load_runs_here(p))}
-    pairs = []
-    for pairing in pairings(root):
-        for name, folder in ((pairing.reference, pairing.reference_folder), (pairing.arm, pairing.arm_folder)):
-            if name not in groups and (runs := load_runs_here(folder)):
-                groups[name] = runs
-        pairs.append((pairing.arm, pairing.reference))
-    by_settings = _settings_groups(root, groups)
-    groups.update((group.name, group.runs) for group in by_settings)
-    return Groups(groups, pairs, by_settings)
-
-
-def load_groups(root: str | Path) -> tuple[dict[str, list[Run]], list[tuple[str, str]]]:
-    """The groups of a results tree and its (arm, reference) pairs (``find_groups``, which says which groups
-    it made of loose run folders and how)."""
-    found = find_groups(root)
-    return found.groups, found.pairs
-
-
-def load_runs_here(folder: str | Path) -> list[Run]:
-    """The seed runs directly in ``folder`` (``folder/seed*``), not those of the arms below it."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        return []
-    return sorted((r for p in sorted(folder.iterdir()) if (r := _run_or_none(p)) is not None),
-                  key=lambda r: (r.train_config.seed, str(r.run_dir)))
-
-
-def _run_or_none(path: Path) -> Run | None:
-    from .runs import RunFolder
-
-    folder = RunFolder(path)
-    return folder.load() if path.is_dir() and folder.started() else None
-
+# ---- the summary of a results tree's groups -------------------------------------------
 @dataclass(frozen=True)
 class Summary:
     """What ``python -m hw4lib summary`` prints and the notebooks show: every group and arm's interval
@@ -624,7 +481,7 @@ def summary(groups: Mapping[str, Sequence[Run]], pairs: Sequence[tuple[str, str]
     arms = [a for a in (ablation(arm, groups[arm], groups[ref], step, ref) for arm, ref in paired) if a]
 
     def budget(runs: Sequence[Run]) -> int:
-        return step or max(trained_so_far(run)[0] for run in runs)
+        return step or max(trained_so_far(run).steps for run in runs)
 
     pair_names = {arm for arm, _ in paired}  # an arm with no seed to compare yet is left out, as are empty groups
     shown = {name: cut for name, runs in groups.items() if name not in pair_names

@@ -16,9 +16,11 @@ import re
 import textwrap
 from pathlib import Path
 
+from .files import atomic_write_bytes
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 # build tooling and package glue stay out; everything a student wrote for the homework goes in
-EXCLUDED = {"__init__", "__main__", "bundle", "report", "webpage"}
+EXCLUDED = {"__init__", "__main__", "bundle", "document", "report", "webpage"}
 # the submission is code a grader reads: an embedded blob (base64 data, a pickled model) is refused
 BLOB = re.compile(r"[A-Za-z0-9+/]{200,}={0,2}")
 # the lines the single-file .py says otherwise, each found exactly once: its usage lines and hints name the
@@ -230,8 +232,6 @@ def bundle_source(package_dir: Path = PACKAGE_DIR) -> str:
 
 
 def write_bundle(out: str | Path, package_dir: Path = PACKAGE_DIR) -> Path:
-    from .runs import atomic_write_bytes
-
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out, bundle_source(package_dir).encode())

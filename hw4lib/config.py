@@ -18,11 +18,11 @@ from the handout, each a real switch:
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from typing import Any, Literal
 
+from . import protocol
 from .errors import UsageError
 
 BEHAVIOR_ACTORS = ("target", "online")
@@ -30,31 +30,6 @@ UPDATE_DTYPES = ("float32", "bfloat16")
 UPDATE_PATHS = ("auto", "manual", "autograd")
 MATMULS = ("auto", "blas", "onednn")
 DEVICES = ("cpu", "cuda", "auto")
-
-
-@functools.cache
-def cpu_info() -> dict[str, str]:
-    """The first processor's fields of /proc/cpuinfo ("model name", "cpu family", "flags", ...); {} where it
-    cannot be read (not Linux). Read once: the CPU does not change under a running process."""
-    info: dict[str, str] = {}
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                key, _, value = line.partition(":")
-                info.setdefault(key.strip(), value.strip())
-    except OSError:
-        return {}
-    return info
-
-
-def onednn_pays() -> bool:
-    """Whether this CPU is one where oneDNN's float32 products were measured to beat torch's BLAS: AMD's Zen 5
-    (family 26) with AVX-512, where MKL runs its AVX2 kernels (a 256³ product 2.1x faster in oneDNN, 2026-12-24,
-    docs/speed.md). On the AVX-512 EPYC of 2026-12-21 (family not recorded) oneDNN was 4% slower over an update;
-    other CPU kinds are not measured, so they keep torch's BLAS."""
-    info = cpu_info()
-    return info.get("vendor_id") == "AuthenticAMD" and info.get("cpu family") == "26" \
-        and "avx512f" in info.get("flags", "").split()
 
 
 def _field(default: Any, help: str) -> Any:
@@ -139,11 +114,8 @@ class DDPGConfig:
         _check(not (self.update_path == "manual" and self.update_dtype == "bfloat16"),
                f"update_path {self.update_path!r} computes in float32; with update_dtype 'bfloat16' use 'autograd' "
                f"(or 'auto')")
-        if self.update_path == "auto":  # what a run records is the path it took
-            object.__setattr__(self, "update_path", "manual" if self.update_dtype == "float32" else "autograd")
+        # "auto" stays "auto": what this machine takes is machine.resolve_route's, recorded with the run
         _check(self.matmul in MATMULS, f"matmul must be one of {', '.join(MATMULS)}; got {self.matmul!r}")
-        if self.matmul == "auto" or self.update_path == "autograd":  # recorded as taken, like the path
-            object.__setattr__(self, "matmul", "onednn" if self.update_path == "manual" and onednn_pays() else "blas")
 
     @property
     def algo(self) -> str:
@@ -176,11 +148,12 @@ class TD3Config(DDPGConfig):
 class TrainConfig:
     """The training loop: environment, budget, evaluation and checkpoints."""
 
-    env_id: str = _field("Hopper-v5", "gymnasium id of an env with a bounded Box action space (module:Env-v0 works)")
-    total_steps: int = _field(300_000, "environment steps to train for")
+    env_id: str = _field(protocol.ENV_ID,
+                         "gymnasium id of an env with a bounded Box action space (module:Env-v0 works)")
+    total_steps: int = _field(protocol.TOTAL_STEPS, "environment steps to train for")
     seed: int = _field(0, "seed of networks, buffer sampling, noise and the env")
-    eval_every: int = _field(5_000, "evaluate deterministically every this many env steps")
-    eval_episodes: int = _field(10, "episodes per deterministic evaluation (on a separate env)")
+    eval_every: int = _field(protocol.EVAL_EVERY, "evaluate deterministically every this many env steps")
+    eval_episodes: int = _field(protocol.EVAL_EPISODES, "episodes per deterministic evaluation (on a separate env)")
     checkpoint_every: int = _field(
         20_000, "save a resumable checkpoint at the first episode end after every this many steps")
     torch_threads: int = _field(1, "torch intra-op threads for this run")

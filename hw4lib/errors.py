@@ -19,3 +19,13 @@ class UserFacingError(RuntimeError):
     """The run cannot go on for a reason its message names, with what to do (no GL backend, a
     non-finite loss, missing TeX, seeds of a sweep that failed). The CLI prints the message, not a
     traceback, and exits 1; every other ``RuntimeError`` is a bug and keeps its traceback."""
+
+
+class RunFolderError(UsageError):
+    """A run folder that is missing, foreign, incomplete or corrupted."""
+
+
+class NoSpaceError(UserFacingError):
+    """A run file could not be written for want of space on its device (ENOSPC, or EDQUOT: over a quota); the
+    message names the file. What was written before stays whole, the last checkpoint included: every file but
+    a CSV's appended rows is replaced atomically, and a torn last row is never read (``read_csv``)."""

@@ -1,7 +1,7 @@
 """What the Hopper notebooks (02 DDPG, 03 TD3) share, so that they hold only text, calls and figures:
-the env and rendering setup, loading the runs (or training a budget of the student's own), every sentence
-that states a fact of the runs shown (computed from their folders, never written for one set of runs), the
-hyperparameter table, the collapse measurements and the video of the trained policy.
+the env and rendering setup, loading the runs (or training a budget of the student's own), the collapse
+measurements, the arms beside the runs and the video of the trained policy. Every sentence that states a
+fact of the runs shown is in ``sentences``.
 
 Environment variables, read here and nowhere else: ``HW4_ENV`` (default Hopper-v5), ``HW4_RESULTS``
 (default the checkout's ``results/``; ``make report RUNS=DIR`` sets it), ``HW4_TRAIN_STEPS``,
@@ -17,23 +17,32 @@ import io
 import os
 import textwrap
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]  # the checkout
-REPORTED = ROOT / "sweeps" / "reported.toml"  # the reported groups' settings, declared once
-DEFAULT_STEPS = 20_000  # what a notebook trains when there are no runs: far too few for Hopper to learn
-WARMUP_SHARE = 5  # an own budget warms up for at most a fifth of its steps (own_budget), so it always updates
+from . import analysis, grouping, render, sweep, training
+from .analysis import RULE_PAIRS, RULE_T
+from .config import AGENT_CONFIGS
+from .envs import is_mujoco
+from .errors import UsageError
+from .grids import with_settings
+from .protocol import ENV_ID, REPORTED, RESULTS, ROOT, TOTAL_STEPS, VALUE_BIAS_MARGIN
+from .rollout import value_bias
+from .runs import RunFolder, load_run, load_runs
+from .tables import count, make_table, seeds_text, value_bias_table
 
+DEFAULT_STEPS = 20_000  # what a notebook trains when there are no runs: far too few for Hopper to learn
+
+WARMUP_SHARE = 5  # an own budget warms up for at most a fifth of its steps (own_budget), so it always updates
 
 class Listing(str):
     """Python source for a notebook: a fenced code block in Jupyter, in the PDF a listing in the report's
     monospace font at \\small that wraps a line longer than the text width at a space (never inside an
     identifier), the continuation indented under it."""
-
     def _repr_markdown_(self) -> str:
         return f"```python\n{self}\n```"
 
@@ -45,11 +54,9 @@ class Listing(str):
     def _repr_pretty_(self, printer: Any, cycle: bool) -> None:
         printer.text(str(self))
 
-
 def source_listing(*functions: Any) -> Listing:
     """The source of ``functions`` (methods included), dedented, one blank line between them."""
     return Listing("\n\n".join(textwrap.dedent(inspect.getsource(f)).rstrip() for f in functions))
-
 
 def shown_path(path: str | Path, root: str | Path | None = None) -> str:
     """``path`` as a reader should see it: relative to the project checkout (``root``) when it lies inside
@@ -58,7 +65,6 @@ def shown_path(path: str | Path, root: str | Path | None = None) -> str:
         return Path(path).resolve().relative_to(Path(root or ROOT).resolve()).as_posix() or "."
     except ValueError:
         return str(path)
-
 
 @dataclass(frozen=True)
 class Setup:
@@ -72,14 +78,10 @@ class Setup:
         """Since setup: the notebook's execution time, for the build log."""
         return time.perf_counter() - self.started
 
-
 def runs_env() -> str | None:
     """The env of the runs the sections would load (``HW4_RESULTS``, default ``results/``), read from their
     config.json alone (no env is made, so MuJoCo is not imported yet): Hopper-v5 where they hold it, else
     their one env; None for none or several. So ``make report RUNS=DIR`` shows DIR's env without ``HW4_ENV``."""
-    from .errors import UsageError
-    from .runs import RunFolder
-
     if _env_int("HW4_TRAIN_STEPS", 1) is not None:  # training here: the env is HW4_ENV's or Hopper's
         return None
     envs = set()
@@ -88,18 +90,14 @@ def runs_env() -> str | None:
         for path in sorted(folder.iterdir()) if folder.is_dir() else ():
             with contextlib.suppress(UsageError):  # not a run folder: not a run to show
                 envs.add(RunFolder(path).train_config().env_id)
-    return "Hopper-v5" if "Hopper-v5" in envs else envs.pop() if len(envs) == 1 else None
-
+    return ENV_ID if ENV_ID in envs else envs.pop() if len(envs) == 1 else None
 
 def setup() -> Setup:
     """The env (``HW4_ENV``; unset: the env of the runs to show, ``runs_env``) and, for a MuJoCo env, the
     offscreen rendering backend. MuJoCo binds its OpenGL backend when it is first imported, so call this
     before anything makes an env."""
-    from . import render
-    from .envs import is_mujoco
-
     started = time.perf_counter()
-    env_id = os.environ.get("HW4_ENV", "").strip() or runs_env() or "Hopper-v5"
+    env_id = os.environ.get("HW4_ENV", "").strip() or runs_env() or ENV_ID
     mujoco, backend = is_mujoco(env_id), None
     if mujoco:
         try:
@@ -109,8 +107,7 @@ def setup() -> Setup:
             print(f"no video in this notebook: {err}")
     else:
         print(f"{env_id} is not a MuJoCo env: no video")
-    return Setup(env_id, env_id == "Hopper-v5", mujoco, backend, started)
-
+    return Setup(env_id, env_id == ENV_ID, mujoco, backend, started)
 
 def _box(space: Any) -> str:
     """'11 real values, unbounded' or '3 values, each in [-1, 1]': a Box space in words, never its repr."""
@@ -122,12 +119,9 @@ def _box(space: Any) -> str:
         return f"{n}, each in [{low[0]:g}, {high[0]:g}]"
     return f"{n}, bounded coordinate by coordinate: " + ", ".join(f"[{a + 0:g}, {b + 0:g}]" for a, b in zip(low, high))
 
-
 def environment_text(env_id: str) -> str:
     """Section 2.1 for the env the runs are of: its heading, what it is (from its spec; Hopper's own words
     only for Hopper) and how the loop stores its two endings."""
-    import gymnasium as gym
-
     env = gym.make(env_id)
     try:
         obs, act, limit = _box(env.observation_space), _box(env.action_space), env.spec.max_episode_steps
@@ -151,17 +145,14 @@ def environment_text(env_id: str) -> str:
             f"next observation with `terminated = False`, so the target still bootstraps, "
             f"$y = r + \\gamma Q(s', a'; \\phi_{{\\text{{tar}}}})$.")
 
-
 def describe_env(env_id: str) -> None:
     """The spaces and the time limit in words and, for Hopper, the reward and the healthy ranges."""
-    import gymnasium as gym
-
     env = gym.make(env_id)
     print("env:              ", env_id)
     print("observation:      ", _box(env.observation_space))
     print("action:           ", _box(env.action_space))
     print("truncation after: ", f"{env.spec.max_episode_steps} steps" if env.spec.max_episode_steps else "none")
-    if env_id == "Hopper-v5":
+    if env_id == ENV_ID:
         hopper = env.unwrapped
         print(f"reward per step:   {hopper._healthy_reward} (healthy) + {hopper._forward_reward_weight} * x-velocity"
               f" - {hopper._ctrl_cost_weight} * ||a||^2")
@@ -170,18 +161,14 @@ def describe_env(env_id: str) -> None:
               tuple(map(float, hopper._healthy_state_range)))
     env.close()
 
-
 @dataclass(frozen=True)
 class OwnBudget:
     """What the notebooks train when ``HW4_TRAIN_STEPS`` is set (``own_budget``)."""
-
     steps: int            # HW4_TRAIN_STEPS
     seeds: int            # HW4_TRAIN_SEEDS, default 1
     learning_starts: int  # HW4_LEARNING_STARTS, default the reported warm-up or a fifth of the budget
 
-
 def _env_int(name: str, low: int) -> int | None:
-    from .errors import UsageError
 
     text = os.environ.get(name, "").strip()
     if not text:
@@ -194,15 +181,12 @@ def _env_int(name: str, low: int) -> int | None:
         raise UsageError(f"{name}={text!r}: expected an integer >= {low}")
     return value
 
-
 def own_budget(default_steps: int | None = None) -> OwnBudget | None:
     """The notebooks' budget switch, checked before anything trains (``report`` asks it first, so a bad one
     is one line): ``HW4_TRAIN_STEPS`` steps per seed, ``HW4_TRAIN_SEEDS`` seeds (default 1), a warm-up of
     ``HW4_LEARNING_STARTS`` steps, by default the reported runs' 10,000 or, when that is more than a fifth
     of the budget, a fifth of it (a 2,000-step budget warms up for 400 and then updates 1,600 times).
     None when ``HW4_TRAIN_STEPS`` is unset and no ``default_steps`` is given."""
-    from .errors import UsageError
-
     steps = _env_int("HW4_TRAIN_STEPS", 1) or default_steps
     if steps is None:
         return None
@@ -216,13 +200,9 @@ def own_budget(default_steps: int | None = None) -> OwnBudget | None:
                          f"HW4_LEARNING_STARTS")
     return OwnBudget(steps, seeds, warmup)
 
-
 def _reported_grid(**settings: Any):
     """``sweeps/reported.toml``, with ``settings`` replaced (``grids.with_settings``)."""
-    from .grids import with_settings
-
     return with_settings(REPORTED, **settings)
-
 
 @dataclass
 class Runs:
@@ -231,22 +211,16 @@ class Runs:
     others: list         # the other algorithm's runs in the same folder (for the comparisons)
     trained_here: bool = False
 
-
 def results_folder() -> Path:
-    return Path(os.environ.get("HW4_RESULTS", "").strip() or ROOT / "results").resolve()
-
+    return Path(os.environ.get("HW4_RESULTS", "").strip() or RESULTS).resolve()
 
 def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     """The runs of ``algo`` on ``env_id`` from ``HW4_RESULTS`` (default ``results/``); with none, or with
     ``HW4_TRAIN_STEPS`` set, the reported group's settings (``sweeps/reported.toml``) trained here on the
     budget of ``own_budget`` (default 20,000 steps, one seed). ``run_listing`` shows which runs it found."""
-    from . import sweep, training
-    from .runs import load_run, load_runs
-    from .tables import count
-
     results = results_folder()
     here = ROOT / "build" / "notebook-runs"
-    here = here if env_id == "Hopper-v5" else here / env_id.replace(":", "_").replace("/", "_")
+    here = here if env_id == ENV_ID else here / env_id.replace(":", "_").replace("/", "_")
     budget = own_budget()
     found = [] if budget else load_runs(results / algo)
     runs = [run for run in found if run.train_config.env_id == env_id]
@@ -283,224 +257,17 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
         print(f"{other.upper()} runs for the comparisons: {len(others)} in {shown_path(source / other)}")
     return Runs(runs, source, others, trained_here=source == here)
 
-
-def run_listing(runs: list):
-    """The run folders as a table: seed, status, steps trained, episodes and evaluations."""
-    from .runs import trained_so_far
-    from .tables import count, make_table
-
-    listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.metadata.get("status", "?"),
-                f"{trained_so_far(run)[0]:,}/{run.train_config.total_steps:,}", f"{len(run.episodes['episode'])}",
-                f"{len(run.evaluations['step'])}"] for run in runs]
-    running = [run for run in runs if run.metadata.get("status") != "complete"]
-    return make_table(["run folder", "seed", "status", "env steps", "training episodes", "evaluations"], listing,
-                      caption="" if not running else f"{len(running)} of {count(len(runs), 'run')} "
-                      f"{'is' if len(running) == 1 else 'are'} not complete: the "
-                      "figures and tables show them as far as they got.")
-
-
-def seeds_text(seeds: list[int]) -> str:
-    """'seed 3', 'seeds 0-9', 'seeds 1, 4 and 7'."""
-    seeds = sorted(seeds)
-    if len(seeds) == 1:
-        return f"seed {seeds[0]}"
-    if seeds == list(range(seeds[0], seeds[-1] + 1)):
-        return f"seeds {seeds[0]}-{seeds[-1]}"
-    return "seeds " + ", ".join(map(str, seeds[:-1])) + f" and {seeds[-1]}"
-
-
-def _steps(values: list[int]) -> str:
-    values = sorted(set(values))
-    return f"{values[0]:,}" if len(values) == 1 else f"{values[0]:,} to {values[-1]:,}"
-
-
-def what_was_run(runs: list, name: str) -> str:
-    """How many seeds, how many steps, from which folder; how long the warm-up was; which budgets."""
-    from .runs import trained_so_far
-    from .tables import count
-
-    warmups = [run.agent_config.learning_starts for run in runs]
-    return (f"{name}: {count(len(runs), 'run')} ({seeds_text([run.train_config.seed for run in runs])}) of "
-            f"{_steps([trained_so_far(run)[0] for run in runs])} env steps on {runs[0].train_config.env_id}, "
-            f"the first {_steps(warmups)} of them uniform-random warm-up, from "
-            f"`{shown_path(Path(runs[0].run_dir).parent)}`, with the config below. {budgets_text(runs)}")
-
-
-def budgets_text(runs: list) -> str:
-    """Each run's budget as its folder records it: the budget it started with and every extension
-    (``resume --total-steps``), e.g. 'Seeds 0-4 were trained for 300,000 steps, then extended to 400,000 ...'."""
-    by_history: dict[tuple[int, ...], list[int]] = {}
-    for run in runs:
-        budgets = [run.train_config.total_steps]
-        for entry in run.metadata.get("extended", []):  # each continuation, with the budget it ran to
-            budgets.append(int(entry.get("total_steps", budgets[-1])))
-        first = budgets[1] if len(budgets) > 1 else budgets[0]  # the budget the run was started with
-        history = tuple(dict.fromkeys([first, *(b for b in budgets[1:] if b > first)]))
-        by_history.setdefault(history, []).append(run.train_config.seed)
-    if len(by_history) == 1 and len(next(iter(by_history))) == 1:
-        return f"Every run was trained to a budget of {next(iter(by_history))[0]:,} steps."
-    parts = []
-    for history, seeds in sorted(by_history.items()):
-        who = seeds_text(seeds)
-        who = who[0].upper() + who[1:]
-        if len(history) == 1:
-            parts.append(f"{who} {'was' if len(seeds) == 1 else 'were'} trained to {history[0]:,} steps.")
-        else:
-            parts.append(f"{who} {'was' if len(seeds) == 1 else 'were'} trained to {history[0]:,} steps, then "
-                         f"extended to {' and then '.join(f'{b:,}' for b in history[1:])} (`resume --total-steps`, "
-                         f"which replays the first {history[0]:,} bit for bit).")
-    return " ".join(parts)
-
-
-def whose_runs(found: Runs) -> str:
-    """Whose runs the Hopper sections show: the committed reference runs, or runs trained on given dates and
-    machines by this checkout (their metadata.json: start time, CPU, commit)."""
-    from .runs import _git_commit
-    from .tables import count
-
-    runs = found.runs + ([] if found.trained_here else found.others)  # both algorithms' runs, when loaded
-    dates = sorted({str(run.metadata.get("started", "?"))[:10] for run in runs})
-    when = dates[0] if len(dates) == 1 else f"between {dates[0]} and {dates[-1]}"
-    machine = [run.metadata.get("machine", {}) for run in runs]
-    cpus = sorted({m.get("cpu") or m.get("processor") or "?" for m in machine})
-    cores = sorted({m.get("cpus") for m in machine if m.get("cpus")})
-    where = " and ".join(cpus) + (f" ({'/'.join(map(str, cores))} cores)" if cores else "")
-    commits = sorted({str(run.metadata.get("git_commit", "?"))[:7] for run in runs})
-    if Path(found.source).resolve() == (ROOT / "results").resolve():
-        return (f"The runs shown are the committed reference runs in `results/` ({count(len(runs), 'run')}, "
-                f"started {when}); `results/README.md` gives the command, date, commit and machine of each.")
-    head = _git_commit()[:7]
-    by = (f"this checkout (commit {head})" if commits == [head] else
-          f"hw4lib at commit{'s' if len(commits) > 1 else ''} {', '.join(commits)}")
-    how = "by this notebook's budget switch (`HW4_TRAIN_STEPS`)" if found.trained_here else \
-        f"in `{shown_path(found.source)}`"
-    return (f"The runs shown are not the committed reference runs: {count(len(runs), 'run')} trained {how}, "
-            f"started {when} on {where} by {by}.")
-
-
-def evaluation_text(runs: list) -> str:
-    """How the runs were evaluated, from their configs."""
-    every = _steps([run.train_config.eval_every for run in runs])
-    episodes = _steps([run.train_config.eval_episodes for run in runs])
-    return (f"*Evaluation.* Every {every} env steps the training loop runs the deterministic policy "
-            f"$\\mu(s; \\theta)$, without noise, for {episodes} episodes on a separate env; an evaluation return is "
-            f"their mean. A run's *final eval* is its last evaluation, its *last three* the mean of its last three "
-            f"(one evaluation is a noisy draw: a trained policy fails on some episodes and not on others).")
-
-
-def too_short(runs: list, name: str) -> str | None:
-    """Why the numbers of ``runs`` say nothing about ``name``, or None: a run that never updated (it did not
-    get past its warm-up) or one with fewer than three evaluations after the warm-up (a last-three score
-    would then still hold an untrained policy's return)."""
-    from .runs import trained_so_far
-    from .tables import count
-
-    idle = [run for run in runs if trained_so_far(run)[0] <= run.agent_config.learning_starts]
-    if idle:
-        return (f"{count(len(idle), 'run')} of {name} never updated: {_steps([trained_so_far(r)[0] for r in idle])} "
-                f"env steps, all within the {_steps([r.agent_config.learning_starts for r in idle])}-step warm-up. "
-                f"Its returns are those of an untrained policy and say nothing about {name}; the numbers below are "
-                f"not read.")
-    few = [run for run in runs
-           if int((np.asarray(run.evaluations["step"]) > run.agent_config.learning_starts).sum()) < 3]
-    if few:
-        return (f"{count(len(few), 'run')} of {name} {'has' if len(few) == 1 else 'have'} fewer than three "
-                f"evaluations after the warm-up: too short to tell anything about {name}; the numbers below are "
-                f"not read.")
-    return None
-
-
-def deviations_text(runs: list, source: Path) -> str:
-    """The two switches where the runs may deviate from the handout, with the values these runs used and the
-    library's default exploring actor, and where that default comes from."""
-    from .config import AGENT_CONFIGS
-
-    algo = runs[0].algo
-    warmups = sorted({run.agent_config.learning_starts for run in runs})
-    actors = sorted({run.agent_config.behavior_actor for run in runs})
-    default = AGENT_CONFIGS[algo]().behavior_actor
-    warmup = ("`learning_starts = 0`, as the handout: the actor acts and updates from $t = 1$" if warmups == [0] else
-              f"`learning_starts`, uniform-random actions without updates for the first {_steps(warmups)} steps "
-              f"(the TD3 paper's start-up; the handout acts with the actor and updates from $t = 1$)")
-    actor = " and ".join("the handout's target actor" if a == "target" else "the papers' online actor"
-                         for a in actors)
-    rule = ("the rule and its measurement are in 2.3, *Which actor explores*"
-            if exploring_actor({algo: runs}, source) is not None else
-            "chosen by a rule fixed before ten seed pairs of the reference runs, `results/README.md`")
-    return (f"Two settings can deviate from the handout, each a switch of the config: {warmup}; and "
-            f"`behavior_actor`, which actor explores (`'target'`: the handout's "
-            f"$\\mu(s_t; \\theta_{{\\text{{tar}}}})$; `'online'`: the papers' $\\mu(s_t; \\theta)$). These runs "
-            f"explore with {actor}; "
-            f"`{AGENT_CONFIGS[algo].__name__}`'s default is `'{default}'` ({rule}).")
-
-
-def hyperparameters(runs: list, meanings: bool = True):
-    """The first run's config with the handout's symbols (``tables.hyperparameter_table``), with a note
-    when the runs do not share one config."""
-    from .config import differences
-    from .tables import hyperparameter_table
-
-    first = runs[0]
-    differ = sorted({name for run in runs[1:] for name in {**differences(first.agent_config, run.agent_config),
-                                                            **differences(replace(first.train_config, seed=0),
-                                                                          replace(run.train_config, seed=0))}})
-    if differ:
-        print(f"the {len(runs)} runs differ in {', '.join(differ)}; the table shows {first.run_dir.name}'s")
-    return hyperparameter_table(first, meanings=meanings)
-
-
-def spread(values: np.ndarray) -> str:
-    """mean ± sample std over seeds, with the interval of the mean (``analysis.estimate``: the 95% CI with
-    five seeds or more, the range with fewer)"""
-    from .analysis import estimate
-
-    if len(values) < 2:
-        return f"{values.mean():.1f} (one seed)"
-    e = estimate(values, np.mean)
-    return f"{e.point:.1f} ± {values.std(ddof=1):.1f} ({e.kind} of the mean [{e.low:.1f}, {e.high:.1f}])"
-
-
-def bracket(e: Any, digits: int = 1) -> str:
-    """' [95% CI 1306.7, 2770.3]' or ' [range ...]' of an ``analysis.Estimate``; '' when it has no interval."""
-    return f" [{e.kind} {e.low:.{digits}f}, {e.high:.{digits}f}]" if e.kind else ""
-
-
-def probability_text(comparison: Any, score: str = "last three") -> str:
-    """'P(A > B) = 0.56 [95% CI 0.28, 0.82]', and what it says: which side its interval puts ahead, or that
-    the interval holds 0.5 (the runs do not tell the two apart); the point alone without an interval."""
-    p = comparison.probability[score]
-    ahead, behind = comparison.label.split(" over ", 1)  # analysis.summary's "X over Y"
-    said = f"P({ahead} > {behind}) = {p.point:.2f}"
-    if not p.kind:
-        return f"{said} (no interval under five runs a side)"
-    reading = (f"the interval lies above 0.5, so {ahead} is ahead" if p.low > 0.5
-               else f"the interval lies below 0.5, so {behind} is ahead" if p.high < 0.5
-               else "the interval holds 0.5, so these runs do not tell the two apart")
-    return f"{said}{bracket(p, digits=2)}: {reading}"
-
-
-def interval_text(values: np.ndarray, statistic_name: str = "IQM") -> str:
-    """'IQM 2012.6 [95% CI 1306.7, 2770.3] over 10 seeds' (the range under five seeds)."""
-    from .analysis import estimate, iqm
-    from .tables import count
-
-    e = estimate(values, iqm if statistic_name == "IQM" else np.mean)
-    return f"{statistic_name} {e.point:.1f}{bracket(e)} over {count(len(values), 'seed')}"
-
-
-def collapse(runs: list, rows: list[dict]) -> None:
+def collapse(runs: list, table: analysis.ResultsTable) -> None:
     """The critics' bias per seed, and which seeds ended below half of their best evaluation."""
     from IPython.display import display
 
-    from .rollout import value_bias
-    from .tables import value_bias_table
 
     measured = value_bias(runs)
     display(value_bias_table(measured))
     if not any(r.states for r in measured):
         print(f"no critic bias here: every episode of {runs[0].train_config.env_id} measured was truncated within "
-              "the 500 states left out after a time limit")
-    best = {row["seed"]: row for row in rows[:-1] if row["best_return"] is not None}
+              f"the {VALUE_BIAS_MARGIN} states left out after a time limit")
+    best = {row["seed"]: row for row in table.seeds if row["best_return"] is not None}
     collapsed = [seed for seed, row in best.items() if row["final_return"] < 0.5 * row["best_return"]]
     print(f"seeds whose final evaluation is below half of their best: {len(collapsed)} of {len(best)}"
           + (f" ({seeds_text(collapsed)})" if collapsed else ""))
@@ -508,13 +275,10 @@ def collapse(runs: list, rows: list[dict]) -> None:
         print(f"  seed {seed}: best {row['best_return']:.1f} at step {row['best_step']:,}, "
               f"final {row['final_return']:.1f}")
 
-
 def arms(runs: list, source: Path, at_step: int | None = None) -> list:
     """Every arm that the grids kept under ``source`` pair with the folder of ``runs`` (``grids.pairings``),
     against those runs seed by seed (``analysis.ablation``); none for runs trained here."""
-    from . import analysis
-
-    groups, pairs = analysis.load_groups(source)
+    groups, pairs = grouping.load_groups(source)
     reference = Path(runs[0].run_dir).parent.resolve()
     found = []
     for arm, name in pairs:
@@ -523,14 +287,12 @@ def arms(runs: list, source: Path, at_step: int | None = None) -> list:
                 found.append(ablation)
     return found
 
-
 def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:
     """The video of the seed with the best final evaluation, from its first evaluation start state (so the
     filmed return is its last evaluation's first episode), with a line saying which run and weights it is.
     Returns ``render_run``'s result (None without a video)."""
     from IPython.display import Markdown, display
 
-    from . import render
 
     best = max((run for run in runs if len(run.evaluations["step"])),
                key=lambda run: run.evaluations["mean_return"][-1])
@@ -555,19 +317,13 @@ def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:
     display(render.video_display(result))
     return result
 
-
-RULE_T, RULE_PAIRS = 2.26, 10  # results/README.md: switch to the online actor iff the ten-pair paired t >= 2.26
-
-
-def exploring_actor(reported: dict[str, list], source: Path, at_step: int = 300_000):
+def exploring_actor(reported: dict[str, list], source: Path, at_step: int = TOTAL_STEPS):
     """The pre-registered rule for each algorithm's exploring actor, as a table: the arm that explores with
     the online actor against the reported runs (the target actor), seed-paired on the last-three score at
-    ``at_step``; the default switches to 'online' only if the paired t over ten pairs is at least 2.26.
+    ``at_step``; the default switches to 'online' only if the paired t over ``RULE_PAIRS`` pairs is at least
+    ``RULE_T`` (``analysis``: t at 0.975 for nine degrees of freedom, 2.26).
     The last column is the actor the reported runs themselves explored with. None when no algorithm has
     such an arm beside its runs (own runs: the section is left out)."""
-    from .config import AGENT_CONFIGS
-    from .tables import make_table
-
     rows = []
     for algo, runs in reported.items():
         online = [a for a in (arms(runs, source, at_step=at_step) if runs else [])

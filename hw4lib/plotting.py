@@ -7,7 +7,7 @@
   changes, and beside TD3 runs the TD3 paper's Hopper numbers (Fujimoto et al. 2018);
 * ``compare_algorithms``: DDPG and TD3 on the same axes;
 * ``plot_performance_profile``: the fraction of runs above each return;
-* ``plot_ablation``: an arm against the reference runs (``analysis.ablations``).
+* ``plot_ablation``: an arm against the reference runs (``grouping.ablations``).
 
 Each takes an optional ``ax``, draws on it (or on a new figure) and returns the Axes
 (``compare_algorithms`` the Figure); none calls ``plt.show()``, so a notebook shows each figure once.
@@ -17,29 +17,21 @@ Nothing here computes a statistic or runs a policy.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
-import matplotlib.pyplot as plt
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter
 
-from .analysis import MIN_RUNS_FOR_CI, Ablation, _require, evaluation_summary, mean_over_seeds, moving_average, \
-    performance_profile
+from .analysis import BAND_RESAMPLES, MIN_RUNS_FOR_CI, Ablation, evaluation_summary, mean_over_seeds, moving_average, \
+    performance_profile, require_runs
+from .protocol import EVAL_EPISODES, EVAL_EVERY, TD3_PAPER_HOPPER
 from .runs import Run
+
+if TYPE_CHECKING:  # the annotations' types; matplotlib itself is imported on first use (_pyplot)
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 from .tables import count
 
-TD3_PAPER_HOPPER: tuple[tuple[int, float, float | None], ...] = (
-    (100_000, 659.0, 752.0),
-    (200_000, 2441.0, 746.0),
-    (300_000, 2410.0, 900.0),
-    (500_000, 2933.0, None),
-    (1_000_000, 3391.0, None),
-)
-"""(env steps, mean return, std or None): TD3 on Hopper in Fujimoto et al. (2018),
-10 seeds, deterministic evaluation. Plotted beside TD3 runs by ``plot_evaluations(reference=True)``."""
-
-PAPER_PROTOCOL = {"eval_every": 5_000, "eval_episodes": 10}  # how the TD3 paper evaluated: every 5k steps, 10 episodes
+PAPER_PROTOCOL = {"eval_every": EVAL_EVERY, "eval_episodes": EVAL_EPISODES}  # how the TD3 paper evaluated
 
 
 def paper_protocol(runs: Sequence[Run]) -> bool:
@@ -57,10 +49,18 @@ def _algo_name(runs: Sequence[Run]) -> str:
     return "/".join(names) if names else "?"
 
 
+def _pyplot():
+    """matplotlib.pyplot, imported on first use: it takes 0.25 s, which every CLI verb would pay at start
+    otherwise (only ``summary --figure`` and the notebooks draw)."""
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _axes(ax: Axes | None, figsize: tuple[float, float] = (7.5, 4.8)) -> Axes:
     if ax is not None:
         return ax
-    _, ax = plt.subplots(figsize=figsize, layout="constrained")
+    _, ax = _pyplot().subplots(figsize=figsize, layout="constrained")
     return ax
 
 
@@ -73,7 +73,7 @@ def plot_training_returns(runs: Sequence[Run], ax: Axes | None = None, smooth: i
     different numbers of episodes in the same steps), then a trailing moving
     average over ``smooth`` episodes. Returns include exploration noise.
     """
-    _require(runs)
+    require_runs(runs)
     ax = _axes(ax)
     color = color or "C0"
     name = label or _algo_name(runs)
@@ -147,7 +147,7 @@ def _legend_below(ax: Axes) -> None:
 
 def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | None = None,
                      reference: bool = True, *, color: str | None = None, confidence: float = 0.95,
-                     n_resamples: int = 2000, seed: int = 0) -> Axes:
+                     n_resamples: int = BAND_RESAMPLES, seed: int = 0) -> Axes:
     """Deterministic evaluation return against env steps: the mean over seeds and a band, the
     ``confidence`` bootstrap interval over seeds (their range where fewer than five have the step).
 
@@ -157,7 +157,7 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
     Hopper numbers within the x range, beside TD3 runs of Hopper evaluated by the paper's protocol only
     (``paper_protocol``; the points are TD3's).
     """
-    _require(runs)
+    require_runs(runs)
     ax = _axes(ax)
     summary = evaluation_summary(runs, confidence=confidence, n_resamples=n_resamples, seed=seed)
     previous = [line for line in ax.lines if line.get_gid() == _EVAL_MEAN_GID]
@@ -180,7 +180,7 @@ def plot_evaluations(runs: Sequence[Run], ax: Axes | None = None, label: str | N
                     and len(line.get_xdata()))
         _draw_reference(ax, x_max)
     ax.set_xlabel("environment steps")
-    ax.xaxis.set_major_formatter(FuncFormatter(_steps_label))
+    ax.xaxis.set_major_formatter(_pyplot().FuncFormatter(_steps_label))
     ax.set_ylabel(f"evaluation return\n(μ(s; θ), mean of {episodes} episodes)")
     if not ax.get_title():
         ax.set_title(f"{name} on {runs[0].train_config.env_id}: deterministic evaluation")
@@ -196,7 +196,7 @@ def compare_algorithms(groups: Mapping[str, Sequence[Run]], *, reference: bool =
     groups = {name: runs for name, runs in groups.items() if runs}
     if not groups:
         raise ValueError("no runs to compare")
-    fig, (left, right) = plt.subplots(1, 2, figsize=(13.0, 5.0), layout="constrained")
+    fig, (left, right) = _pyplot().subplots(1, 2, figsize=(13.0, 5.0), layout="constrained")
     for i, (name, runs) in enumerate(groups.items()):
         plot_evaluations(runs, ax=left, label=name, reference=reference, color=f"C{i}")
         plot_training_returns(runs, ax=right, smooth=smooth, color=f"C{i}", label=name, seeds=False)

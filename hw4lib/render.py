@@ -23,7 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from .envs import is_mujoco, make_env
 from .errors import UsageError, UserFacingError
+from .rollout import deterministic, evaluation_seeds, numerics, run_episode
+from .runs import RunFolder, load_agent
 
 BACKENDS = ("egl", "osmesa")  # in the order select_backend tries them
 DEBIAN_PACKAGES = {  # libgl1-mesa-dri is not a dependency of libegl-mesa0, so it is named
@@ -175,9 +178,7 @@ def filmstrip(frames: Sequence[np.ndarray], steps: Sequence[int], n: int = 8, he
 def _film_env(env_id: str, width: int, height: int, quality: bool):
     """The env with gymnasium's offscreen renderer, its GL context made (shadows, reflections and
     multisampling off unless ``quality``) and the ``track`` camera chosen when the model has one."""
-    import mujoco
-
-    from .envs import make_env
+    import mujoco  # only once select_backend has set MUJOCO_GL: mujoco reads it when imported
 
     env = make_env(env_id, render_mode="rgb_array", width=width, height=height)
     base = env.unwrapped
@@ -205,18 +206,13 @@ def render_run(run_dir: str | os.PathLike, out: str | os.PathLike, *, episodes: 
     returns one dict per episode (seed, return, length, frames, fps, seconds, video, filmstrip, backend)."""
     if episodes < 1 or fps <= 0:
         raise UsageError(f"episodes and fps must be positive, got {episodes} and {fps}")
-    from .envs import is_mujoco
-    from .runs import RunFolder
-
     cfg = RunFolder(run_dir).train_config()
     if not is_mujoco(cfg.env_id):  # before the backend: the more useful line on a machine without GL
         raise UsageError(f"{cfg.env_id} is not a MuJoCo env; only MuJoCo envs can be rendered here")
     chosen = select_backend(backend)  # before anything below imports mujoco
     from PIL import Image
 
-    from .rollout import deterministic, evaluation_seeds, numerics, run_episode
-
-    agent, out = RunFolder(run_dir).agent(), Path(out)
+    agent, out = load_agent(run_dir), Path(out)
     seeds = evaluation_seeds(cfg.seed, episodes) if seed is None else [seed + i for i in range(episodes)]
     env = _film_env(cfg.env_id, width, height, quality)
     results = []

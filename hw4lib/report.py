@@ -28,13 +28,16 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .errors import UsageError, UserFacingError
+from . import webpage
+from .bundle import write_bundle
+from .document import BUILD_LOG_TAG, FRONT_LATEX, TEMPLATES, ReportBuildError, cell_filters
+from .errors import UsageError
+from .notebook import own_budget
+from .protocol import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ("01_monotonic_improvement.ipynb", "02_ddpg_hopper.ipynb", "03_td3_hopper.ipynb")
 SUBPROBLEMS = ("1a", "1b", "1c", "2.2", "2.3")
 SECTION_OF_NOTEBOOK = {NOTEBOOKS[0]: ("1a", "1b", "1c"), NOTEBOOKS[1]: ("2.2",), NOTEBOOKS[2]: ("2.3",)}
-TEMPLATES = Path(__file__).resolve().parent / "templates"
 TEX_PACKAGES = {"xelatex": "texlive-xetex", "pandoc": "pandoc"}
 
 
@@ -106,7 +109,7 @@ def statements_markdown(settings: StudentSettings) -> str:
                       settings.llm_use or placeholder("llm.use")])
 
 
-APPENDIX_TAG, BUILD_LOG_TAG = "appendix", "build-log"
+APPENDIX_TAG = "appendix"
 # where each notebook's collaboration note goes: under its section's heading
 SECTION_HEADING = {NOTEBOOKS[0]: "# Problem 1", NOTEBOOKS[1]: "# 2.2", NOTEBOOKS[2]: "# 2.3"}
 APPENDIX_INTRO = (
@@ -114,9 +117,7 @@ APPENDIX_INTRO = (
     "What the answers rest on: the numerical checks of Problem 1 in full; for DDPG and TD3 the run folders, "
     "the code of each algorithm's lines, the full configs, the critics' overestimation and the spread of late "
     "evaluations, and, where such runs lie beside them, the ablations that chose the defaults and the peer.")
-FRONT_LATEX = (r"Problem 1 (the proofs, then their numerical checks in brief), 2.1 the environment, 2.2 DDPG, "
-               r"2.3 TD3, 3 the survey, and the collaboration and language-model statements; the appendix, from "
-               r"page~\pageref{hw4-appendix} on, holds what the answers rest on.")
+
 
 
 def _tags(cell) -> set[str]:
@@ -206,24 +207,11 @@ def missing_tex_tools() -> list[str]:
     return [f"{tool} (Debian package {pkg})" for tool, pkg in TEX_PACKAGES.items() if shutil.which(tool) is None]
 
 
-class ReportBuildError(UserFacingError):
-    """The PDF cannot be built here (TeX missing, xelatex failed); the message says why."""
-
-
 def require_tex_tools() -> None:
     missing = missing_tex_tools()
     if missing:
         raise ReportBuildError(f"cannot build the PDF: missing {', '.join(missing)}; "
                                "install with: sudo make system-deps")
-
-
-def cell_filters():
-    """What the report leaves out, the PDF and the web page alike: cells tagged ``remove-cell``, inputs tagged
-    ``hide-input`` and the outputs of ``build-log`` cells."""
-    from nbconvert.preprocessors import TagRemovePreprocessor
-
-    return TagRemovePreprocessor(remove_input_tags={"hide-input"}, remove_cell_tags={"remove-cell"},
-                                 remove_all_outputs_tags={BUILD_LOG_TAG})
 
 
 def notebook_to_latex(nb, show_code: bool) -> tuple[str, dict]:
@@ -272,14 +260,12 @@ class ReportResult:
 def write_html(nb, out_html: Path, show_code: bool) -> tuple[Path | None, str]:
     """The web page of the same combined notebook (``hw4lib.webpage``), and its line for the build log. Without
     MathJax here (``libjs-mathjax``) no page, and the line says why: the PDF is the submission, the page is not."""
-    from .webpage import missing_mathjax, write_webpage
-
-    why = missing_mathjax()
+    why = webpage.missing_mathjax()
     if why:
         out_html.unlink(missing_ok=True)  # never leave a page of an earlier build beside this PDF
         shutil.rmtree(out_html.with_name(f"{out_html.stem}_files"), ignore_errors=True)
         return None, f"{out_html.name}: not written: {why}"
-    page = write_webpage(nb, out_html, show_code=show_code)
+    page = webpage.write_webpage(nb, out_html, show_code=show_code)
     return page.html, (f"{out_html.name}: {len(page.videos)} video(s) in {page.files.name}/videos, MathJax "
                        f"({page.mathjax_files} files) in {page.files.name}/mathjax; opens from disk, no network")
 
@@ -292,14 +278,10 @@ def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path
     ``runs``: the folder of run folders the Hopper sections show (``HW4_RESULTS``; default ``results/``)."""
     import nbformat
 
-    from .bundle import write_bundle
-
     started = time.perf_counter()
     out_dir = Path(out_dir)
     settings = read_settings(settings_path)  # a bad report.toml stops before any work
     require_tex_tools()
-    from .notebook import own_budget
-
     own_budget()  # a bad HW4_TRAIN_STEPS, or one that is all warm-up, is one line here, not a failed cell
     if runs is not None:
         runs = Path(runs).resolve()  # the kernels run in notebooks/

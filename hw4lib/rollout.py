@@ -13,6 +13,9 @@ import numpy as np
 import torch
 
 from .config import TrainConfig
+from .envs import make_env
+from .protocol import VALUE_BIAS_EPISODES, VALUE_BIAS_MARGIN
+from .runs import load_agent, trained_so_far
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -92,7 +95,8 @@ def numerics(cfg: TrainConfig) -> Iterator[None]:
 
 
 # ---- measurements that run a trained policy again ------------------------------------
-def value_estimates(agent, env, seed: int, gamma: float, margin: int = 500) -> tuple[np.ndarray, np.ndarray]:
+def value_estimates(agent, env, seed: int, gamma: float,
+                    margin: int = VALUE_BIAS_MARGIN) -> tuple[np.ndarray, np.ndarray]:
     """Along one deterministic episode from ``env.reset(seed=seed)``: each critic's estimate
     Q(s_t, μ(s_t; θ); φ_l), shape (K, n), and the discounted return actually obtained from s_t, shape (n,).
 
@@ -126,16 +130,13 @@ class ValueBias:
         return self.estimate - self.actual
 
 
-def value_bias(runs, episodes: int = 3, margin: int = 500) -> list[ValueBias]:
+def value_bias(runs, episodes: int = VALUE_BIAS_EPISODES, margin: int = VALUE_BIAS_MARGIN) -> list[ValueBias]:
     """Per run: the trained critics' mean estimate Q(s, μ(s)) against the mean discounted return from s,
     over the states of ``episodes`` deterministic episodes from the run's first evaluation start states,
     under the run's numerics (so they are its evaluation's episodes). Positive bias: overestimation."""
-    from .envs import make_env
-    from .runs import RunFolder, trained_so_far
-
     found = []
     for run in runs:
-        cfg, agent = run.train_config, RunFolder(run.run_dir).agent()
+        cfg, agent = run.train_config, load_agent(run.run_dir)
         env = make_env(cfg.env_id)
         try:
             with numerics(cfg):
@@ -146,7 +147,7 @@ def value_bias(runs, episodes: int = 3, margin: int = 500) -> list[ValueBias]:
         q = np.concatenate([q for q, _ in pairs], axis=1)
         actual = np.concatenate([g for _, g in pairs])
         empty = actual.size == 0
-        found.append(ValueBias(cfg.seed, trained_so_far(run)[0], int(actual.size),
+        found.append(ValueBias(cfg.seed, trained_so_far(run).steps, int(actual.size),
                                np.full(q.shape[0], np.nan) if empty else q.mean(axis=1),
                                float("nan") if empty else float(actual.mean())))
     return found

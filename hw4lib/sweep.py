@@ -47,6 +47,8 @@ from typing import Any
 from . import runs
 from .config import DDPGConfig, TrainConfig
 from .errors import UserFacingError
+from .files import atomic_write_bytes
+from .training import TrainingStopped, check_same_settings, run_to_budget, tensorboard_events
 from .grids import (GRID_PREFIX, Arm, Job, Pairing, Sweep, SweepFileError, kept_grids,  # noqa: F401
                     load_sweep, one_arm, pairings, reference_arm, seed_dir, with_settings)
 
@@ -64,7 +66,6 @@ def train_seeds(agent_config: DDPGConfig, train_config: TrainConfig, seeds: Sequ
                 tensorboard: str = "auto") -> list[Path]:
     """``train --seeds``: one arm, seed ``S`` in ``root/seed<S>``, ``workers`` at a time on the local backend.
     Without ``resume`` a folder holding a run is refused (with ``overwrite``: emptied) before anything starts."""
-    from .training import tensorboard_events
 
     tensorboard_events(tensorboard)  # "on" without the package: refused before anything is emptied
     grid = one_arm(agent_config, train_config, seeds, root)
@@ -121,7 +122,6 @@ def stop_runs(keys: Sequence[str]) -> None:
 def run_job(job: Job, tensorboard: str = "auto") -> dict[str, Any]:
     """The task a worker runs: bring one run folder to its budget (see ``training.run_to_budget``), writing its
     TensorBoard events as ``tensorboard`` says ("auto": where this worker has the package)."""
-    from .training import TrainingStopped, run_to_budget
 
     try:
         from distributed import get_worker
@@ -225,9 +225,8 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
     folder still held by another process (an orphaned run of an earlier sweep) is waited for.
     ``only`` picks cells as ``ARM`` or ``ARM:SEED``. Raises ``SweepError`` naming every run that
     failed, after the others have finished. ``tensorboard``: each run's TensorBoard events ("auto", "on", "off";
-    see ``training.tensorboard_events``), "on" refused here where the package is missing.
+    see ``curves.tensorboard_events``), "on" refused here where the package is missing.
     """
-    from .training import check_same_settings, tensorboard_events
 
     tensorboard_events(tensorboard)
     jobs = _select(sweep.jobs(), only)
@@ -245,7 +244,7 @@ def run_sweep(sweep: Sweep, *, backend: str = "local", scheduler: str | None = N
         print(f"all {len(jobs)} runs of {sweep.name} are complete", file=sys.stderr)
         return [job.run_dir for job in jobs]
     for job in todo:
-        if runs.is_locked(job.run_dir):
+        if runs.RunFolder(job.run_dir).is_locked():
             print(f"{job.label}: {job.run_dir} is being trained by another process (an orphaned run of an "
                   f"earlier sweep?); waiting for it", file=sys.stderr)
     with connect(backend, scheduler, workers) as client:
@@ -308,7 +307,7 @@ def _keep_grid(sweep: Sweep) -> None:
     for arm in sweep.arms:
         arm.folder.mkdir(parents=True, exist_ok=True)
         if sweep.text:
-            runs.atomic_write_bytes(arm.folder / f"{GRID_PREFIX}{sweep.name}.toml", sweep.text.encode())
+            atomic_write_bytes(arm.folder / f"{GRID_PREFIX}{sweep.name}.toml", sweep.text.encode())
 
 
 def _watch(futures: dict[Any, Job], jobs: list[Job], progress: bool) -> list[str]:

@@ -12,8 +12,10 @@ from typing import Any
 import numpy as np
 
 from .analysis import CI, MIN_RUNS_FOR_CI, RANGE, SCORE_NAMES, Ablation, Estimate, GroupEstimates, Improvement, \
+    ResultsTable, \
     Spread, Summary
 from .config import field_help
+from .protocol import VALUE_BIAS_EPISODES, VALUE_BIAS_MARGIN
 from .rollout import ValueBias
 from .runs import Run
 
@@ -142,11 +144,11 @@ def _steps_short(value: float) -> str:
     return f"{value / 1000:,.1f}k"
 
 
-def display_table(rows: Sequence[Mapping[str, Any]]) -> Table:
+def display_table(table: ResultsTable) -> Table:
     """``analysis.results_table`` rows as six columns that fit the PDF's text width: each value beside its
     step, a step column that is the same for every seed moved into the caption, and two last rows: the
     mean and the sample std over seeds (the threshold column: over the seeds that reached it)."""
-    seeds, s = list(rows[:-1]), rows[-1]
+    seeds, s = table.seeds, table.summary
     same_final = len(seeds) > 1 and len({r["final_step"] for r in seeds}) == 1
     same_total = len(seeds) > 1 and len({r["total_steps"] for r in seeds}) == 1
     one = "{:.1f}".format
@@ -332,7 +334,8 @@ def spread_table(rows: Sequence[Spread], eval_episodes: int, last_steps: int) ->
     return make_table(header, cells, caption=caption)
 
 
-def value_bias_table(rows: Sequence[ValueBias], episodes: int = 3, margin: int = 500) -> Table:
+def value_bias_table(rows: Sequence[ValueBias], episodes: int = VALUE_BIAS_EPISODES,
+                     margin: int = VALUE_BIAS_MARGIN) -> Table:
     """``rollout.value_bias``: per seed, the critics' estimate against the return obtained, and the bias."""
     header = ["seed", "step", "states", "critic estimate", "actual return", "bias", "bias / actual"]
     cells = []
@@ -357,3 +360,13 @@ def summary_tables(s: Summary) -> list[Table]:
     if s.comparisons:
         found.append(improvement_table(s.comparisons))
     return found
+
+
+def seeds_text(seeds: list[int]) -> str:
+    """'seed 3', 'seeds 0-9', 'seeds 1, 4 and 7'."""
+    seeds = sorted(seeds)
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
+    if seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"seeds {seeds[0]}-{seeds[-1]}"
+    return "seeds " + ", ".join(map(str, seeds[:-1])) + f" and {seeds[-1]}"

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import signal
-import socket
 import sys
 import threading
 import time
@@ -25,14 +24,17 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from . import runs
-from .runs import RunFolder
 from .agents import DDPG, make_agent
 from .buffer import ReplayBuffer
-from .config import DDPGConfig, TrainConfig, check_budget, cpu_info, differences
+from .config import DDPGConfig, TrainConfig, check_budget, differences
+from .curves import LiveCurves, tensorboard_events
 from .envs import env_spec, make_env
-from .errors import PROG, UsageError, UserFacingError
+from .errors import PROG, NoSpaceError, RunFolderError, UsageError, UserFacingError
+from .files import NO_SPACE
+from .machine import bf16_warning, device_record, device_type, resolve_device, resolve_route
+from .records import Checkpoint, EpisodeRow, EvaluationRow, LoopState
 from .rollout import evaluate, evaluation_seeds, numerics
+from .runs import Run, RunFolder, load_run
 
 
 # True: a tqdm bar; False: silent; a callable: called as report(step, status_text) every 100 steps
@@ -96,76 +98,24 @@ class _StopAtEpisodeEnd:
             signal.signal(signum, previous)
 
 
-@dataclass
-class LoopState:
-    """Counters and records of the loop; saved whole in every checkpoint."""
-
-    step: int = 0                  # env steps taken
-    episode: int = 0               # training episodes finished
-    last_checkpoint: int = 0       # step of the last checkpoint
-    wall_time: float = 0.0         # seconds spent training before this process
-    episodes: list = field(default_factory=list)      # rows of episodes.csv
-    evaluations: list = field(default_factory=list)   # rows of evaluations.csv
-
-    def as_dict(self) -> dict:
-        return dict(self.__dict__)
-
-
-def resolve_device(name: str) -> torch.device:
-    """'cpu', 'cuda', or 'auto' (CUDA when this machine has it, else the CPU)."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise UsageError("device 'cuda' was asked for, but torch sees no CUDA device on this machine "
-                         f"({socket.gethostname()}); use --device cpu or auto")
-    return torch.device(name)
-
-
-def _device_type(name: str) -> str:
-    """What a device setting means on this machine ('auto' resolved), without refusing a missing CUDA."""
-    return ("cuda" if torch.cuda.is_available() else "cpu") if name == "auto" else name
-
-
-def _cpu_flags() -> set[str] | None:
-    """The CPU's feature flags from /proc/cpuinfo; None where it cannot be read (not Linux)."""
-    info = cpu_info()
-    flags = info.get("flags", info.get("Features"))  # x86, ARM
-    return None if flags is None else set(flags.split())
-
-
-def bf16_warning(agent_config: DDPGConfig, device: torch.device) -> str | None:
-    """One warning line when bfloat16 updates were chosen on a CPU without bfloat16 matrix units, else None."""
-    if agent_config.update_dtype != "bfloat16" or device.type != "cpu":
-        return None
-    flags = _cpu_flags()
-    if flags is None or flags & {"amx_bf16", "avx512_bf16"}:
-        return None
-    return ("warning: update_dtype=bfloat16 on a CPU without bfloat16 matrix units (no amx_bf16 or avx512_bf16 in "
-            "/proc/cpuinfo): the update is likely about 4x slower than float32 here (on such a Xeon a bfloat16 "
-            "matrix product ran at 16 GFLOP/s against 70 in float32)")
-
-
-def _device_record(device: torch.device) -> str:
-    return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
-
-
 # ---- starting, continuing, extending -------------------------------------------
 def train(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
-          overwrite: bool = False, progress: Progress = True, tensorboard: str = "auto") -> runs.Run:
+          overwrite: bool = False, progress: Progress = True, tensorboard: str = "auto") -> Run:
     """Train a new run into ``run_dir`` and return it loaded. ``tensorboard``: write its curves as TensorBoard
     events too (``tensorboard_events``: "auto", "on" or "off")."""
     check_budget(agent_config, train_config)
     events = tensorboard_events(tensorboard)
     folder = RunFolder(run_dir)
-    spec = _checked_spec(train_config)
+    spec = _checked_spec(agent_config, train_config)
     with folder.lock(), _stops_when_full(folder):  # the lock before anything is checked or replaced
         folder.clear(overwrite)
-        return _start(folder, agent_config, train_config, spec, progress, events=events)
+        _begin(folder, agent_config, train_config, spec)
+        return _run(folder, None, progress, events=events)
 
 
 def run_to_budget(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: str | Path, *,
                   progress: Progress = False, worker: str | None = None,
-                  stop: threading.Event | None = None, tensorboard: str = "auto") -> runs.Run:
+                  stop: threading.Event | None = None, tensorboard: str = "auto") -> Run:
     """Bring ``run_dir`` to ``train_config.total_steps``, whatever it holds: start it (missing or
     empty folder), continue it from its last checkpoint, extend it, or leave a finished one
     untouched. A sweep's unit of work, so running it again after any kill is always safe.
@@ -179,11 +129,12 @@ def run_to_budget(agent_config: DDPGConfig, train_config: TrainConfig, run_dir: 
     check_budget(agent_config, train_config)
     events = tensorboard_events(tensorboard)
     folder = RunFolder(run_dir)
-    spec = _checked_spec(train_config)
+    spec = _checked_spec(agent_config, train_config)
     with folder.lock(wait=True), _stops_when_full(folder):
         if not folder.started():
             folder.clear(overwrite=False)  # refuses a folder holding something else
-            return _start(folder, agent_config, train_config, spec, progress, worker, stop, events)
+            _begin(folder, agent_config, train_config, spec)
+            return _run(folder, None, progress, worker, stop, events)
         check_same_settings(folder.path, agent_config, train_config)
         return _continue(folder, train_config.total_steps, train_config.flush_denormals, progress, worker, stop,
                          events)
@@ -195,17 +146,17 @@ def _stops_when_full(folder: RunFolder) -> Iterator[None]:
     how to go on, not a traceback; its last checkpoint is whole, as every run file is replaced atomically."""
     try:
         yield
-    except (OSError, runs.NoSpaceError) as exc:
+    except (OSError, NoSpaceError) as exc:
         chain = [exc]  # the TensorBoard writer's close, in a finally, repeats the error that stopped the run
         while chain[-1].__context__ is not None:
             chain.append(chain[-1].__context__)
-        named = [e for e in chain if isinstance(e, runs.NoSpaceError)]
-        if not named and exc.errno not in runs.NO_SPACE:
+        named = [e for e in chain if isinstance(e, NoSpaceError)]
+        if not named and exc.errno not in NO_SPACE:
             raise
         what = named[-1] if named else f"no space left on the device for {folder}"
         then = f"its last checkpoint kept: free space, then {PROG} resume {folder}" if folder.has_checkpoint() \
             else "before its first checkpoint: free space, then start it again"
-        raise runs.NoSpaceError(f"{what}; the run stopped, {then} (a sweep: the same command again)") from None
+        raise NoSpaceError(f"{what}; the run stopped, {then} (a sweep: the same command again)") from None
 
 
 def check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: TrainConfig) -> None:
@@ -215,33 +166,36 @@ def check_same_settings(run_dir: Path, agent_config: DDPGConfig, train_config: T
     # 'auto' is the device it resolves to here, so a run started with it continues on the same card
     old_train = replace(folder.train_config(), total_steps=train_config.total_steps,
                         flush_denormals=train_config.flush_denormals)
-    old_train = replace(old_train, device=_device_type(old_train.device))
-    train_config = replace(train_config, device=_device_type(train_config.device))
+    old_train = replace(old_train, device=device_type(old_train.device))
+    train_config = replace(train_config, device=device_type(train_config.device))
     for old, new in ((folder.agent_config(), agent_config), (old_train, train_config)):
         if old != new:
             diff = [f"{k}={a!r} (asked {b!r})" for k, (a, b) in differences(old, new).items()]
             raise UsageError(f"{run_dir} was trained with other settings: {', '.join(diff) or type(old).__name__}")
 
 
-def _checked_spec(train_config: TrainConfig):
-    """The env's spec; a bad env id or device is refused here, before anything is written."""
-    resolve_device(train_config.device)
+def _checked_spec(agent_config: DDPGConfig, train_config: TrainConfig):
+    """The env's spec; a bad env id or device, or losses the hand-derived route no longer follows (an agent
+    built once: ``agents.check_hand_derived``), are refused here, before anything is written."""
+    device = resolve_device(train_config.device)
     env = make_env(train_config.env_id)
     try:
-        return env_spec(env, train_config.env_id)
+        spec = env_spec(env, train_config.env_id)
     finally:
         env.close()
+    make_agent(spec, agent_config, train_config.seed, device)
+    return spec
 
 
-def _start(folder: RunFolder, agent_config: DDPGConfig, train_config: TrainConfig, spec, progress: Progress,
-           worker: str | None = None, stop: threading.Event | None = None, events: bool = False) -> runs.Run:
-    folder.write_config(agent_config, train_config, spec)
+def _begin(folder: RunFolder, agent_config: DDPGConfig, train_config: TrainConfig, spec) -> None:
+    """A new run's config.json and metadata.json. config.json records the route this machine takes for the
+    config's "auto" (``machine.resolve_route``): the run continues on it wherever it resumes."""
+    folder.write_config(resolve_route(agent_config, resolve_device(train_config.device).type), train_config, spec)
     folder.begin(train_config)
-    return _run(folder, None, progress, worker, stop, events)
 
 
 def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denormals: bool | None = None,
-           progress: Progress = True, tensorboard: str = "auto") -> runs.Run:
+           progress: Progress = True, tensorboard: str = "auto") -> Run:
     """Continue a stopped run from its last checkpoint to its ``total_steps``.
 
     A larger ``total_steps`` extends a run, finished or not; the result is identical
@@ -257,7 +211,7 @@ def resume(run_dir: str | Path, *, total_steps: int | None = None, flush_denorma
 
 
 def _continue(folder: RunFolder, total_steps: int | None, flush_denormals: bool | None, progress: Progress,
-              worker: str | None = None, stop: threading.Event | None = None, events: bool = False) -> runs.Run:
+              worker: str | None = None, stop: threading.Event | None = None, events: bool = False) -> Run:
     cfg = folder.train_config()
     new = replace(cfg, total_steps=cfg.total_steps if total_steps is None else total_steps,
                   flush_denormals=cfg.flush_denormals if flush_denormals is None else flush_denormals)
@@ -265,31 +219,26 @@ def _continue(folder: RunFolder, total_steps: int | None, flush_denormals: bool 
         raise UsageError(f"{folder} was set up for {cfg.total_steps} steps; a run can be extended, not shortened "
                          f"(asked for {new.total_steps})")
     if new.total_steps == cfg.total_steps and folder.is_complete(cfg.total_steps):
-        return folder.load()  # finished: nothing is read but its records, nothing is written
+        return load_run(folder.path)  # finished: nothing is read but its records, nothing is written
     checkpoint = folder.load_checkpoint()
     if checkpoint is None and folder.has_final():  # committed results keep no checkpoint
-        raise runs.RunFolderError(f"{folder} is finished and holds no checkpoint to continue from "
+        raise RunFolderError(f"{folder} is finished and holds no checkpoint to continue from "
                                   f"(checkpoints are not committed), so it cannot be extended")
-    finished = checkpoint is not None and checkpoint["state"]["step"] >= cfg.total_steps
-    if checkpoint is not None and checkpoint["state"]["step"] < new.total_steps and not _at_episode_end(checkpoint):
+    finished = checkpoint is not None and checkpoint.state.step >= cfg.total_steps
+    if checkpoint is not None and checkpoint.state.step < new.total_steps and not checkpoint.state.at_episode_end():
         # a finished run's last checkpoint sits mid-episode (at its old total_steps); the one before it is at
         # an episode end, and continuing from there replays exactly what a longer run would have done
         checkpoint = folder.load_previous_checkpoint()
-        if checkpoint is not None and not _at_episode_end(checkpoint):
-            raise runs.RunFolderError(f"{folder} has no checkpoint at an episode end to continue from")
+        if checkpoint is not None and not checkpoint.state.at_episode_end():
+            raise RunFolderError(f"{folder} has no checkpoint at an episode end to continue from")
     if checkpoint is not None:
         _check_device(folder, resolve_device(cfg.device))  # before anything is rewritten
     if new.total_steps != cfg.total_steps or (new != cfg and not finished):
-        folder.record_extension(new, checkpoint["state"]["step"] if checkpoint else 0)
+        folder.record_extension(new, checkpoint.state.step if checkpoint else 0)
     if checkpoint is None:  # nothing to keep: say so, a user who typed `resume` expects to go on
         why = "no checkpoint at an episode end" if folder.has_checkpoint() else "stopped before its first one"
         print(f"{folder}: no checkpoint to continue from ({why}); starting over from step 0", file=sys.stderr)
     return _run(folder, checkpoint, progress, worker, stop, events)
-
-
-def _at_episode_end(checkpoint: dict) -> bool:
-    state = checkpoint["state"]
-    return state["step"] == 0 or (bool(state["episodes"]) and state["episodes"][-1][1] == state["step"])
 
 
 def _check_device(folder: RunFolder, device: torch.device) -> None:
@@ -297,104 +246,9 @@ def _check_device(folder: RunFolder, device: torch.device) -> None:
     so a run continued on the other would no longer be the run its first steps belong to."""
     started_on = folder.started_on()
     if (started_on == "cpu") != (device.type == "cpu"):
-        raise runs.RunFolderError(f"{folder} started on {started_on} and would continue on "
-                                  f"{_device_record(device)}; a run resumes only on the device type it started "
+        raise RunFolderError(f"{folder} started on {started_on} and would continue on "
+                                  f"{device_record(device)}; a run resumes only on the device type it started "
                                   f"on (--device {'cpu' if started_on == 'cpu' else 'cuda'})")
-
-
-# ---- live curves: TensorBoard events beside the CSVs -------------------------------
-TENSORBOARD = ("auto", "on", "off")
-UPDATE_TAGS = {"critic_loss": "update/critic_loss", "actor_loss": "update/actor_loss", "q": "update/mean_q"}
-
-
-def _summary_writer() -> type | None:
-    """torch's ``SummaryWriter``, or None where the ``tensorboard`` package (an optional extra) is not installed."""
-    try:
-        import tensorboard  # noqa: F401  (torch.utils.tensorboard needs it: asked first, so its absence shows)
-        from torch.utils.tensorboard import SummaryWriter
-    except ImportError:
-        return None
-    return SummaryWriter
-
-
-def tensorboard_events(switch: str = "auto") -> bool:
-    """Whether training writes TensorBoard events: "auto" where ``tensorboard`` is installed, "on" (refused in one
-    line where it is not), "off" never. A logging switch: it changes no number of the run, so no config holds it."""
-    if switch not in TENSORBOARD:
-        raise UsageError(f"tensorboard must be one of {', '.join(TENSORBOARD)}, got {switch!r}")
-    if switch == "off":
-        return False
-    if _summary_writer() is not None:
-        return True
-    if switch == "on":
-        raise UsageError("--tensorboard on, but the tensorboard package is not installed here: pip install "
-                         "'tensorboard>=2.15' (the extra: pip install -e '.[tensorboard]'), or use --tensorboard "
-                         "auto or off")
-    return False
-
-
-class LiveCurves:
-    """The run's scalars as TensorBoard event files in its ``events/`` folder, for ``tensorboard --logdir`` while it
-    trains; the CSVs stay the record that everything else reads. At each training episode's end, at its env step:
-    ``train/episode_return`` and ``train/episode_length`` (its episodes.csv row), ``time/steps_per_second`` (env
-    steps over wall time since the episode end before, from the same rows: evaluations and checkpoints included),
-    and the means over the episode's updates of ``update/critic_loss``, ``update/actor_loss`` (the updates that
-    stepped the actor) and ``update/mean_q``; at each evaluation ``eval/mean_return`` and ``eval/std_return`` (its
-    evaluations.csv row). A stretch continued from a checkpoint at step S opens its event file with TensorBoard's
-    purge at S + 1: the reader drops what a stopped or killed stretch wrote past the checkpoint, so no step appears
-    twice. Events go to disk from a background thread, every 10 s and before each checkpoint; nothing here touches
-    a generator or a computed value. Without a writer (switched off) every call does nothing."""
-
-    def __init__(self, writer=None) -> None:
-        self.writer = writer
-        self.sums: dict[str, float] = {}
-        self.counts: dict[str, int] = {}
-
-    @classmethod
-    def open(cls, folder: RunFolder, from_step: int) -> "LiveCurves":
-        # TensorBoard reads a folder's event files in name order, and a name starts with the second it was made
-        # in: a new file made in the newest one's second could sort before it, and its purge be read too early
-        newest, deadline = folder.newest_events_second(), time.monotonic() + 2.0
-        while int(time.time()) <= newest and time.monotonic() < deadline:
-            time.sleep(0.05)
-        return cls(_summary_writer()(str(folder.events_dir()), purge_step=from_step + 1, flush_secs=10))
-
-    def update(self, info: dict[str, float]) -> None:
-        if self.writer is not None:
-            for key, value in info.items():
-                self.sums[key] = self.sums.get(key, 0.0) + value
-                self.counts[key] = self.counts.get(key, 0) + 1
-
-    def episode(self, rows: list[tuple]) -> None:
-        """A training episode ended: its row is the last of ``rows`` (episodes.csv's)."""
-        if self.writer is None:
-            return
-        _, step, episode_return, length, wall = rows[-1]
-        before_step, before_wall = (rows[-2][1], rows[-2][4]) if len(rows) > 1 else (0, 0.0)
-        self.writer.add_scalar("train/episode_return", episode_return, step)
-        self.writer.add_scalar("train/episode_length", length, step)
-        if wall > before_wall:
-            self.writer.add_scalar("time/steps_per_second", (step - before_step) / (wall - before_wall), step)
-        for key, tag in UPDATE_TAGS.items():
-            if self.counts.get(key):
-                self.writer.add_scalar(tag, self.sums[key] / self.counts[key], step)
-        self.sums.clear()
-        self.counts.clear()
-
-    def evaluation(self, row: tuple) -> None:
-        if self.writer is not None:
-            step, mean_return, std_return = row[:3]
-            self.writer.add_scalar("eval/mean_return", mean_return, step)
-            self.writer.add_scalar("eval/std_return", std_return, step)
-
-    def flush(self) -> None:
-        """Every event so far on disk: before a checkpoint, so a kill after it loses none at or before its step."""
-        if self.writer is not None:
-            self.writer.flush()
-
-    def close(self) -> None:
-        if self.writer is not None:
-            self.writer.close()
 
 
 # ---- the loop --------------------------------------------------------------------
@@ -462,16 +316,16 @@ class Trainer:
 
     def evaluate(self) -> None:
         returns = evaluate(self.agent, self.eval_env, self.eval_seeds)
-        row = (self.state.step, float(returns.mean()), float(returns.std()), ";".join(f"{r:.3f}" for r in returns),
-               round(self.wall(), 3))
+        row = EvaluationRow(self.state.step, float(returns.mean()), float(returns.std()),
+                            ";".join(f"{r:.3f}" for r in returns), round(self.wall(), 3))
         self.state.evaluations.append(row)
         self.folder.append_evaluation(row)
         self.curves.evaluation(row)
 
     def end_episode(self) -> None:
         self.state.episode += 1
-        row = (self.state.episode, self.state.step, round(self.episode_return, 6), self.episode_length,
-               round(self.wall(), 3))
+        row = EpisodeRow(self.state.episode, self.state.step, round(self.episode_return, 6), self.episode_length,
+                         round(self.wall(), 3))
         self.state.episodes.append(row)
         self.folder.append_episode(row)
         self.curves.episode(self.state.episodes)
@@ -487,10 +341,9 @@ class Trainer:
         self.state.wall_time, self.clock = self.wall(), time.perf_counter()
         self.folder.write_records(self.state.episodes, self.state.evaluations)
         self.curves.flush()
-        self.folder.save_checkpoint({"agent": self.agent.state_dict(), "buffer": self.buffer.state_dict(),
-                                     "warmup_rng": self.warmup_rng.bit_generator.state,
-                                     "env_rng": self.env.unwrapped.np_random.bit_generator.state,
-                                     "state": self.state.as_dict()})
+        self.folder.save_checkpoint(Checkpoint(self.agent.state_dict(), self.buffer.state_dict(),
+                                               self.warmup_rng.bit_generator.state,
+                                               self.env.unwrapped.np_random.bit_generator.state, self.state))
         self.folder.record_progress(self.metadata, status, self.state.step, self.state.wall_time)
 
     def close(self, save_checkpoint: bool = True) -> None:
@@ -506,18 +359,18 @@ class Trainer:
             self.folder.record_progress(self.metadata, "complete", self.state.step, self.state.wall_time)
 
     def status_text(self) -> str:
-        last_eval = self.state.evaluations[-1][1] if self.state.evaluations else float("nan")
-        last_return = self.state.episodes[-1][2] if self.state.episodes else float("nan")
+        last_eval = self.state.evaluations[-1].mean_return if self.state.evaluations else float("nan")
+        last_return = self.state.episodes[-1].episode_return if self.state.episodes else float("nan")
         return f"episode {self.state.episode} return {last_return:.0f} eval {last_eval:.0f}"
 
 
-def _run(folder: RunFolder, resume_from: dict | None, progress: Progress, worker: str | None = None,
-         stop: threading.Event | None = None, events: bool = False) -> runs.Run:
+def _run(folder: RunFolder, resume_from: Checkpoint | None, progress: Progress, worker: str | None = None,
+         stop: threading.Event | None = None, events: bool = False) -> Run:
     agent_config, cfg = folder.agent_config(), folder.train_config()
     device = resolve_device(cfg.device)
-    from_step = resume_from["state"]["step"] if resume_from is not None else 0
+    from_step = resume_from.state.step if resume_from is not None else 0
     if from_step < cfg.total_steps:
-        folder.record_stretch(_device_record(device), from_step, worker)
+        folder.record_stretch(device_record(device), from_step, worker)
         if warning := bf16_warning(agent_config, device):
             print(warning, file=sys.stderr)
     env, eval_env = make_env(cfg.env_id), make_env(cfg.env_id)
@@ -536,25 +389,25 @@ def _run(folder: RunFolder, resume_from: dict | None, progress: Progress, worker
         curves.close()
         env.close()
         eval_env.close()
-    return folder.load()
+    return load_run(folder.path)
 
 
 def _trainer(folder: RunFolder, agent_config: DDPGConfig, cfg: TrainConfig, env: gym.Env, eval_env: gym.Env,
-             resume_from: dict | None, device: torch.device) -> tuple[Trainer, np.ndarray]:
+             resume_from: Checkpoint | None, device: torch.device) -> tuple[Trainer, np.ndarray]:
     """A fresh run's working set, or the checkpoint's restored; and the first observation."""
     spec = env_spec(env, cfg.env_id)
     agent = make_agent(spec, agent_config, cfg.seed, device=device)
     buffer = ReplayBuffer(spec.obs_dim, spec.act_dim, agent_config.buffer_size, seed=cfg.seed + 2, device=device)
     trainer = Trainer(folder, agent_config, cfg, agent, buffer, env, eval_env, np.random.default_rng(cfg.seed + 3),
                       evaluation_seeds(cfg.seed, cfg.eval_episodes), LoopState(), folder.metadata(),
-                      saved_at=None if resume_from is None else resume_from["state"]["step"])
+                      saved_at=None if resume_from is None else resume_from.state.step)
     obs, _ = env.reset(seed=cfg.seed)
     if resume_from is not None:
-        agent.load_state_dict(resume_from["agent"])
-        buffer.load_state_dict(resume_from["buffer"])
-        trainer.warmup_rng.bit_generator.state = resume_from["warmup_rng"]
-        trainer.state = LoopState(**resume_from["state"])
-        env.unwrapped.np_random.bit_generator.state = resume_from["env_rng"]
+        agent.load_state_dict(resume_from.agent)
+        buffer.load_state_dict(resume_from.buffer)
+        trainer.warmup_rng.bit_generator.state = resume_from.warmup_rng
+        trainer.state = resume_from.state
+        env.unwrapped.np_random.bit_generator.state = resume_from.env_rng
         obs, _ = env.reset()  # checkpoints sit at episode ends: the next episode starts here
     # rows appended after the last checkpoint (or, on a fresh start, by a run stopped before its
     # first checkpoint) are dropped: the CSVs restart from the checkpoint's records

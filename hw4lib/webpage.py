@@ -1,7 +1,7 @@
 """The report as a web page: the PDF's document, with its Hopper videos playing in the page.
 
 ``write_webpage`` exports the notebook that ``report.combine`` makes (answers first, then the appendix; the
-cells the PDF leaves out left out here too, by ``report.cell_filters``) with nbconvert's HTML exporter and
+cells the PDF leaves out left out here too, by ``document.cell_filters``) with nbconvert's HTML exporter and
 the ``hw4web`` template into ``build/hw4_report.html``, and beside it ``build/hw4_report_files/``:
 
 - ``videos/``: each rollout video of the notebooks (``render.RolloutVideo`` embeds its mp4 as a data URI),
@@ -24,7 +24,7 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-from .report import FRONT_LATEX, TEMPLATES, ReportBuildError, cell_filters
+from .document import FRONT_LATEX, TEMPLATES, ReportBuildError, cell_filters
 
 MATHJAX_DIR = Path("/usr/share/javascript/mathjax")
 MATHJAX_PACKAGE = "libjs-mathjax"

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from hw4lib import cli, render, report, sweep, training
+from hw4lib import cli, machine, render, report, sweep, training
 from hw4lib.config import TD3Config
 from hw4lib.cli import main
 from tests.helpers import folder_bytes
@@ -248,12 +248,12 @@ def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_p
     ({"avx2"}, "float32", False),                # float32 is never slowed
 ], ids=["no-bf16-units", "avx512-bf16", "amx", "float32"])
 def test_bfloat16_on_a_cpu_without_bf16_units_warns_in_one_line(tmp_path, monkeypatch, capsys, flags, dtype, warned):
-    monkeypatch.setattr(training, "_cpu_flags", lambda: flags)
+    monkeypatch.setattr(machine, "cpu_flags", lambda: flags)
     assert main(["train", *SMALL, "--update-dtype", dtype, "--run-dir", str(tmp_path / "run")]) == 0
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if "bfloat16" in line]
     if warned:
-        assert lines == [training.bf16_warning(TD3Config(update_dtype="bfloat16"), torch.device("cpu"))], err
+        assert lines == [machine.bf16_warning(TD3Config(update_dtype="bfloat16"), torch.device("cpu"))], err
         assert lines[0].startswith("warning: update_dtype=bfloat16 on a CPU without bfloat16 matrix units")
         assert "about 4x slower" in lines[0] and "amx_bf16 or avx512_bf16" in lines[0]
     else:
@@ -261,7 +261,7 @@ def test_bfloat16_on_a_cpu_without_bf16_units_warns_in_one_line(tmp_path, monkey
 
 
 def test_cpu_flags_are_read_from_proc_cpuinfo():
-    flags = training._cpu_flags()
+    flags = machine.cpu_flags()
     if not Path("/proc/cpuinfo").exists():
         assert flags is None
     else:

@@ -69,7 +69,7 @@ def _validations():
         "unknown config key": lambda: from_dict(TrainConfig, {"steps": 1}),
         "env id": lambda: make_env("NoSuchEnv-v9"),
         "discrete env": lambda: make_env("CartPole-v1"),
-        "run folder": lambda: runs.read_train_config(Path("/nonexistent/run")),
+        "run folder": lambda: runs.RunFolder(Path("/nonexistent/run")).train_config(),
         "sweep seeds": lambda: sweep.one_arm(TD3Config(), TrainConfig(), [0, 0], "runs/x"),
         "sweep file": lambda: sweep.load_sweep(Path("/nonexistent/grid.toml")),
         "render backend": lambda: render.probe_backend("vulkan"),

@@ -60,7 +60,7 @@ def from_steps(run_dir: Path) -> list[int]:
 def assert_trained_once(out: Path, total: int = TOTAL) -> None:
     """Every run complete, each of its stretches begun where the one before stopped: no step trained twice."""
     for run_dir in run_dirs(out):
-        assert runs.is_complete(run_dir, total), run_dir
+        assert runs.RunFolder(run_dir).is_complete(total), run_dir
         steps = from_steps(run_dir)
         assert steps[0] == 0 and steps == sorted(set(steps)), f"{run_dir}: stretches from steps {steps}"
 
@@ -204,7 +204,7 @@ def test_a_worker_host_cut_off_mid_run_never_trains_a_run_at_the_same_time_as_an
         w0_address = re.search(r"Register worker addr: (\S+) name: w0\b", cluster.log.read_text()).group(1)
         wait_for(lambda: f"Remove worker addr: {w0_address} " in cluster.log.read_text(), 120,
                  "the scheduler to give w0 up")
-        unfinished = [d for d in run_dirs(out) if not runs.is_complete(d, LONG_TOTAL)]
+        unfinished = [d for d in run_dirs(out) if not runs.RunFolder(d).is_complete(LONG_TOTAL)]
         cluster.assert_own_listeners()
         # still cut off, w0 goes on with the runs it was sent, and w1 is given them too: the link comes back once
         # w1 has begun one (or, where w0 was on the last one, w1 found them all finished)
@@ -229,7 +229,7 @@ def test_scheduler_killed_mid_sweep_then_the_same_command_finishes_every_run_tra
     out = tmp_path / "out"
     grid = write_grid(tmp_path)
     driver = cluster.driver(grid, tmp_path / "first.log")
-    wait_for(lambda: any(runs.is_complete(d, TOTAL) for d in begun(out)), 120, "a first run to finish")
+    wait_for(lambda: any(runs.RunFolder(d).is_complete(TOTAL) for d in begun(out)), 120, "a first run to finish")
     cluster.assert_own_listeners()
     os.killpg(scheduler.pid, signal.SIGKILL)
     assert driver.wait(timeout=60) == 1
@@ -239,12 +239,12 @@ def test_scheduler_killed_mid_sweep_then_the_same_command_finishes_every_run_tra
                          f"from their last checkpoints"], said
     # before it, only runs the driver saw finish, each once, and each complete on disk
     finished = {f"{arm.rsplit('/', 1)[-1]} seed {seed}: complete ({d})" for (arm, seed), d in zip(CELLS, run_dirs(out))
-                if runs.is_complete(d, TOTAL)}
+                if runs.RunFolder(d).is_complete(TOTAL)}
     assert len(set(said[:-1])) == len(said[:-1]) and set(said[:-1]) <= finished, said
     # its workers end the runs they train and stop (Dask's workers do not outlive their scheduler): new ones
     cluster.scheduler()
     cluster.workers("w0", "w1")
-    done = [d for d in begun(out) if runs.is_complete(d, TOTAL)]
+    done = [d for d in begun(out) if runs.RunFolder(d).is_complete(TOTAL)]
     mtimes = {p: p.stat().st_mtime_ns for d in done for p in d.rglob("*")}
     again = cluster.driver(grid, tmp_path / "again.log")
     assert again.wait(timeout=300) == 0, (tmp_path / "again.log").read_text()
@@ -327,7 +327,7 @@ def test_a_full_disk_stops_each_run_in_one_line_naming_the_path_and_resume_is_ex
         assert re.search(rf"NoSpaceError: no space left on the device for {re.escape(str(run_dir))}/\S+; the run "
                          rf"stopped, its last checkpoint kept: free space, then {re.escape(PROG)} resume "
                          rf"{re.escape(str(run_dir))} \(a sweep: the same command again\)(;|$)", errors[0]), errors[0]
-        checkpoint = runs.load_checkpoint(run_dir)["state"]["step"]
+        checkpoint = runs.RunFolder(run_dir).load_checkpoint().state.step
         assert checkpoint >= metadata(run_dir)["step"] > 0 and checkpoint % 200 == 0
         assert not list(run_dir.glob(".*.tmp")), list(run_dir.iterdir())
     filler.unlink()
@@ -385,7 +385,7 @@ def test_torn_checkpoints_and_csvs_are_recovered_or_refused_in_one_line_never_a_
     assert folder_bytes(online_0) == before  # refused: not started over from step 0, nothing written
     for run_dir in (td3_0, td3_1, online_1):  # continued from a checkpoint, each ending as the reference's run
         first, then = from_steps(run_dir)
-        assert runs.is_complete(run_dir, TOTAL) and first == 0 < then, (run_dir, from_steps(run_dir))
+        assert runs.RunFolder(run_dir).is_complete(TOTAL) and first == 0 < then, (run_dir, from_steps(run_dir))
         for name in (runs.EPISODES, runs.EVALUATIONS):
             assert csv_rows(run_dir / name) == csv_rows(local_sweep / run_dir.relative_to(out) / name), run_dir
     assert from_steps(td3_0)[1] == from_steps(online_1)[1] - 200  # td3 seed 0 from the checkpoint before the torn one

@@ -12,11 +12,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from hw4lib import analysis, notebook, plotting, tables  # noqa: E402
+from hw4lib import analysis, notebook, plotting, protocol, sentences, tables  # noqa: E402
 from hw4lib.runs import load_runs, up_to  # noqa: E402
 from tests import legend_probe  # noqa: E402
 
-RESULTS = notebook.ROOT / "results"
+RESULTS = protocol.ROOT / "results"
 CAPTION_CHARS = 176  # two lines of the PDF's \small caption at the text width
 
 
@@ -133,17 +133,17 @@ def test_the_evaluation_band_under_five_seeds_is_their_range(td3):
 
 
 def test_the_notebook_sentences_name_the_interval_they_give():
-    assert notebook.interval_text(np.array([1.0, 2.0, 3.0])).endswith("[range 1.0, 3.0] over 3 seeds")
-    assert "[95% CI " in notebook.interval_text(np.arange(10.0))
-    assert "range of the mean" in notebook.spread(np.array([1.0, 2.0, 3.0]))
-    assert "95% CI of the mean" in notebook.spread(np.arange(10.0))
+    assert sentences.interval_text(np.array([1.0, 2.0, 3.0])).endswith("[range 1.0, 3.0] over 3 seeds")
+    assert "[95% CI " in sentences.interval_text(np.arange(10.0))
+    assert "range of the mean" in sentences.spread(np.array([1.0, 2.0, 3.0]))
+    assert "95% CI of the mean" in sentences.spread(np.arange(10.0))
 
 
 def test_the_probability_sentence_says_which_side_its_interval_puts_ahead():
     def said(low, point, high, kind=analysis.CI):
         p = analysis.Estimate(point, low, high, kind)
         c = analysis.Improvement("ours over peer", ((300_000,), (300_000,)), (10, 10), {"last three": p}, None)
-        return notebook.probability_text(c)
+        return sentences.probability_text(c)
 
     assert said(0.28, 0.56, 0.82) == ("P(ours > peer) = 0.56 [95% CI 0.28, 0.82]: the interval holds 0.5, "
                                       "so these runs do not tell the two apart")
@@ -161,7 +161,7 @@ def test_every_table_caption_is_at_most_two_lines(td3, ddpg):
     found = [*tables.summary_tables(s), tables.display_table(analysis.results_table(cut)),
              tables.hyperparameter_table(td3[0], meanings=False), tables.hyperparameter_table(td3[0]),
              tables.ablation_table(arm), tables.spread_table(analysis.evaluation_spread(cut), 10, 100_000),
-             notebook.exploring_actor({"td3": td3, "ddpg": ddpg}, RESULTS), notebook.run_listing(td3)]
+             notebook.exploring_actor({"td3": td3, "ddpg": ddpg}, RESULTS), sentences.run_listing(td3)]
     long = []
     for table in found:
         caption = str(table).split("\n\n", 1)[1] if "\n\n" in str(table) else ""

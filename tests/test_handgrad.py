@@ -6,10 +6,12 @@ import json
 
 import pytest
 import torch
+import torch.nn.functional as F
 
-from hw4lib import DDPGConfig, TD3Config, make_agent
+from hw4lib import DDPGConfig, TD3Config, agents, cli, machine, make_agent
 from hw4lib.buffer import Batch
 from hw4lib.envs import EnvSpec
+from hw4lib.machine import resolve_route
 from hw4lib.networks import Actor, Critic
 
 SPEC = EnvSpec("none", obs_dim=11, act_dim=3, action_low=(-1.0,) * 3, action_high=(1.0,) * 3)
@@ -139,11 +141,12 @@ def test_a_manual_agents_weights_load_into_the_reference_networks():
         assert torch.equal(a, b)
 
 
-def test_the_path_is_auto_resolved_recorded_and_refused_with_bfloat16():
+def test_the_path_is_asked_in_the_config_resolved_by_the_machine_and_refused_with_bfloat16():
     from hw4lib.config import UsageError, differences, from_dict, to_dict
 
-    assert TD3Config().update_path == "manual" and TD3Config(update_dtype="bfloat16").update_path == "autograd"
-    assert to_dict(TD3Config())["update_path"] == "manual"
+    assert TD3Config().update_path == "auto" == to_dict(TD3Config())["update_path"]  # what was asked
+    assert resolve_route(TD3Config()).update_path == "manual"
+    assert resolve_route(TD3Config(update_dtype="bfloat16")).update_path == "autograd"
     assert from_dict(TD3Config, json.loads(json.dumps(to_dict(TD3Config())))) == TD3Config()
     assert TD3Config(update_path="autograd") == TD3Config()  # how, not what: not a setting of the run
     assert differences(TD3Config(update_path="autograd"), TD3Config(update_dtype="bfloat16")) == {
@@ -154,20 +157,67 @@ def test_the_path_is_auto_resolved_recorded_and_refused_with_bfloat16():
         TD3Config(update_path="fast")
 
 
-def test_the_products_route_is_auto_resolved_recorded_and_the_manual_paths_only(monkeypatch):
-    from hw4lib import config as config_module
+def test_the_products_route_is_resolved_by_the_machine_and_the_manual_paths_only(monkeypatch):
     from hw4lib.config import UsageError, from_dict, to_dict
 
     for pays, route in ((True, "onednn"), (False, "blas")):
-        monkeypatch.setattr(config_module, "onednn_pays", lambda: pays)
-        assert TD3Config().matmul == route and to_dict(TD3Config())["matmul"] == route
-        assert TD3Config(update_path="autograd").matmul == "blas" == TD3Config(update_dtype="bfloat16").matmul
+        monkeypatch.setattr(machine, "onednn_pays", lambda: pays)
+        assert TD3Config().matmul == "auto"  # the same config on every machine
+        assert resolve_route(TD3Config()).matmul == route == make_agent(SPEC, TD3Config()).config.matmul
+        assert resolve_route(TD3Config(), "cuda").matmul == "blas"  # oneDNN's kernels are CPU ones
+        assert resolve_route(TD3Config(update_path="autograd")).matmul == "blas"
+        assert resolve_route(TD3Config(update_dtype="bfloat16")).matmul == "blas"
     assert TD3Config(matmul="onednn") == TD3Config(matmul="blas")  # how, not what
     assert from_dict(TD3Config, to_dict(TD3Config(matmul="onednn"))).matmul == "onednn"
-    assert TD3Config(update_path="autograd", matmul="onednn").matmul == "blas"  # nn.Linear's products
+    assert resolve_route(TD3Config(update_path="autograd", matmul="onednn")).matmul == "blas"  # nn.Linear's
     with pytest.raises(UsageError, match="matmul must be one of"):
         TD3Config(matmul="mkl")
     monkeypatch.setattr(torch.backends.mkldnn, "is_available", lambda: False)
     with pytest.raises(UsageError, match="built without oneDNN"):
         make_agent(SPEC, TD3Config(matmul="onednn"))
     assert not make_agent(SPEC, TD3Config(matmul="blas")).critic.onednn
+
+
+def huber_critic_loss(self, batch):
+    """An edit a student might make: the critic's MSE replaced by a Huber loss (agents.py's critic_loss)."""
+    y = self.td_target(batch)
+    q = self.critic(batch.obs, batch.action)
+    loss = F.huber_loss(q, y.expand_as(q), reduction="none").mean(dim=1).sum()
+    return loss, {"critic_loss": loss.detach(), "q": q.detach().mean()}
+
+
+def test_an_edited_critic_loss_stops_a_default_run_in_one_line_and_runs_on_the_autograd_path(tmp_path, monkeypatch,
+                                                                                                   capsys):
+    """What one reads is what runs: the edit either changes what a run computes, or the run refuses to start."""
+    small = ["--env", "Pendulum-v1", "--total-steps", "300", "--learning-starts", "100", "--eval-every", "300",
+             "--eval-episodes", "1", "--hidden-sizes", "16", "16", "--batch-size", "16", "--no-progress"]
+    assert cli.main(["train", *small, "--run-dir", str(tmp_path / "as-written")]) == 0
+    monkeypatch.setattr(agents.DDPG, "critic_loss", huber_critic_loss)
+    capsys.readouterr()
+    assert cli.main(["train", *small, "--run-dir", str(tmp_path / "edited")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "TD3.critic_loss" in err[0] and "--update-path autograd" in err[0], err
+    assert not (tmp_path / "edited").exists() or not any((tmp_path / "edited").iterdir())  # nothing written
+    assert cli.main(["train", *small, "--update-path", "autograd", "--run-dir", str(tmp_path / "huber")]) == 0
+    monkeypatch.undo()
+    assert cli.main(["train", *small, "--update-path", "autograd", "--run-dir", str(tmp_path / "mse")]) == 0
+    huber, mse = ((tmp_path / name / "evaluations.csv").read_text() for name in ("huber", "mse"))
+    assert huber != mse  # on one route, the edit alone changed what the run computed
+
+
+def test_the_check_changes_nothing_of_the_agent():
+    """Built with the check and without it, an agent's parameters, gradients buffers and generators agree."""
+    checked = make_agent(SPEC, CONFIGS[1], seed=3)
+    original = agents.check_hand_derived
+    try:
+        agents.check_hand_derived = lambda agent: None
+        unchecked = make_agent(SPEC, CONFIGS[1], seed=3)
+    finally:
+        agents.check_hand_derived = original
+    assert checked.rng.bit_generator.state == unchecked.rng.bit_generator.state
+    assert torch.equal(checked.generator.get_state(), unchecked.generator.get_state())
+    for net in ("actor", "critic"):
+        for a, b in zip(getattr(checked, net).parameters(), getattr(unchecked, net).parameters()):
+            assert torch.equal(a, b) and torch.equal(a.grad, b.grad)
+    for batch in batches(4):
+        assert checked.update(batch) == unchecked.update(batch)

@@ -82,7 +82,8 @@ RUNS_PRIVATE = {"CONFIG", "METADATA", "EPISODES", "EVALUATIONS", "CHECKPOINT", "
 
 
 def run_file_uses(path: Path) -> list[str]:
-    """Where a module names a run file or uses runs.py's file names and raw readers/writers (docstrings aside)."""
+    """Where a module names a run file or uses runs.py's file names or the raw readers/writers (files.py) that
+runs.py alone calls for run files (docstrings aside)."""
     tree = ast.parse(path.read_text())
     docstrings = {id(node.body[0].value) for node in ast.walk(tree)
                   if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
@@ -99,13 +100,13 @@ def run_file_uses(path: Path) -> list[str]:
         elif isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
                 and node.value.id in runs_aliases and node.attr in RUNS_PRIVATE:
             found.append(f"{path.name}:{node.lineno} runs.{node.attr}")
-        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[-1] == "runs":
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").split(".")[-1] in ("runs", "files"):
             found += [f"{path.name}:{node.lineno} import {a.name}" for a in node.names if a.name in RUNS_PRIVATE]
     return found
 
 
 def test_only_runs_py_names_or_parses_a_run_file():
-    found = [use for path in sorted((ROOT / "hw4lib").glob("*.py")) if path.name != "runs.py"
+    found = [use for path in sorted((ROOT / "hw4lib").glob("*.py")) if path.name not in ("runs.py", "files.py")
              for use in run_file_uses(path)]
     assert not found, f"{len(found)} places outside runs.py: {found}"
 
@@ -138,6 +139,65 @@ def test_analysis_computes_and_imports_no_view():
     assert not {m for m in imports if m.split(".")[:2] in (["hw4lib", "tables"], ["hw4lib", "plotting"],
                                                            ["hw4lib", "rollout"], ["hw4lib", "envs"])}, imports
     source = (ROOT / "hw4lib" / "analysis.py").read_text()
-    assert "stats.bootstrap(" in source and source.count("stats.bootstrap(") == 1, "one bootstrap entry point"
+    assert source.count("_stats().bootstrap(") == 1 and source.count(".bootstrap(") == 1, "one bootstrap entry point"
     for name in ("TD3", "DDPG", "td3", "ddpg"):  # no algorithm written into the summary
         assert f'"{name}"' not in source, name
+
+
+def test_analysis_opens_no_file_and_its_rule_is_the_t_quantile():
+    """The numbers module takes loaded runs and arrays: finding, opening and naming run folders is grouping's
+    and runs'. The registered rule's 2.26 is t at 0.975 for nine degrees of freedom, to two decimals."""
+    from hw4lib import analysis
+
+    tree = ast.parse((ROOT / "hw4lib" / "analysis.py").read_text())
+    called = {n.func.attr if isinstance(n.func, ast.Attribute) else getattr(n.func, "id", "")
+              for n in ast.walk(tree) if isinstance(n, ast.Call)}
+    assert not called & {"open", "read_text", "iterdir", "glob", "rglob", "load_run", "load_runs", "RunFolder",
+                         "read_csv", "read_json"}, called
+    assert analysis.RULE_T == round(analysis.critical_t(analysis.RULE_PAIRS), 2) == 2.26
+
+
+def module_imports(path: Path) -> tuple[set[str], list[str]]:
+    """The hw4lib modules a module imports at its top level, and where it imports one inside a function."""
+    tree = ast.parse(path.read_text())
+    top = set()
+    for node in tree.body:
+        if isinstance(node, ast.ImportFrom) and node.level:
+            top |= {node.module.split(".")[0]} if node.module else {a.name for a in node.names}
+    inside = [f"{path.name}:{node.lineno}" for fn in ast.walk(tree) if isinstance(fn, (ast.FunctionDef,
+                                                                                         ast.AsyncFunctionDef))
+              for node in ast.walk(fn) if isinstance(node, ast.ImportFrom) and node.level]
+    return top, inside
+
+
+def test_no_hw4lib_import_inside_a_function_and_no_import_cycle():
+    graph, inside = {}, []
+    for path in sorted((ROOT / "hw4lib").glob("*.py")):
+        graph[path.stem], found = module_imports(path)
+        inside += found
+    assert not inside, inside
+
+    def reaches(start: str, seen: set[str]) -> set[str]:
+        for dep in graph.get(start, ()):
+            if dep not in seen:
+                seen.add(dep)
+                reaches(dep, seen)
+        return seen
+
+    assert not [m for m in graph if m in reaches(m, set())], "an import cycle"
+
+
+def test_every_function_in_hw4lib_and_benchmarks_fits_on_one_screen():
+    long = [f"{path.relative_to(ROOT)}:{fn.name} ({fn.end_lineno - fn.lineno + 1} lines)"
+            for path in sorted([*(ROOT / "hw4lib").glob("*.py"), *(ROOT / "benchmarks").glob("*.py")])
+            for fn in ast.walk(ast.parse(path.read_text()))
+            if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)) and fn.end_lineno - fn.lineno + 1 > 60]
+    assert not long, long
+
+
+def test_no_notebook_code_cell_is_over_20_lines():
+    long = [(path.name, i, n) for path in sorted((ROOT / "notebooks").glob("*.ipynb"))
+            for i, cell in enumerate(json.loads(path.read_text())["cells"])
+            if cell["cell_type"] == "code" and (n := len("".join(cell["source"]).splitlines())) > 20]
+    assert not long, long
+

@@ -176,3 +176,27 @@ def test_the_reported_groups_settings_are_those_of_the_committed_runs():
             assert differences(arm.agent_config, run.agent_config) == {}, run.run_dir
             train = differences(grid.train_config, run.train_config)
             assert set(train) <= {"seed", "total_steps"}, (run.run_dir, train)
+
+
+def test_the_reported_file_states_every_setting_and_the_protocol_of_protocol_py():
+    """sweeps/reported.toml leans on no library default: every setting of each arm and of the loop is written in
+    it, and its env, budget and evaluation protocol are hw4lib/protocol.py's (which TrainConfig's defaults are)."""
+    import tomllib
+    from dataclasses import fields
+
+    from hw4lib import protocol
+    from hw4lib.config import AGENT_CONFIGS, TrainConfig
+
+    data = tomllib.loads(REPORTED.read_text())
+    assert (data["env"], data["total_steps"]) == (protocol.ENV_ID, protocol.TOTAL_STEPS)
+    assert (data["train"]["eval_every"], data["train"]["eval_episodes"]) == (protocol.EVAL_EVERY,
+                                                                              protocol.EVAL_EPISODES)
+    train_fields = {f.name for f in fields(TrainConfig)} - {"env_id", "total_steps", "seed", "device"}
+    assert set(data["train"]) == train_fields
+    assert (TrainConfig().env_id, TrainConfig().total_steps, TrainConfig().eval_every,
+            TrainConfig().eval_episodes) == (protocol.ENV_ID, protocol.TOTAL_STEPS, protocol.EVAL_EVERY,
+                                             protocol.EVAL_EPISODES)
+    for name, arm in data["arms"].items():
+        settings = {f.name for f in fields(AGENT_CONFIGS[arm["algo"]]) if f.compare}  # the route aside
+        assert set(arm["overrides"]) == settings, (name, settings ^ set(arm["overrides"]))
+

@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
 from hw4lib import TD3Config, TrainConfig, load_run, train  # noqa: E402
-from hw4lib import analysis, plotting, tables  # noqa: E402
+from hw4lib import analysis, grouping, plotting, protocol, sentences, tables  # noqa: E402
 from hw4lib import runs as run_folders  # noqa: E402
 from hw4lib.grids import load_sweep  # noqa: E402
 from tests.helpers import assert_latex_compiles  # noqa: E402
@@ -171,13 +171,13 @@ def test_training_plot_has_a_thin_line_per_seed_and_the_mean(runs, run_root) -> 
 def test_results_table_numbers_are_the_csv_values(runs, run_root) -> None:
     reached = analysis.results_table(runs, threshold=-1e6)  # below every return
     missed = analysis.results_table(runs, threshold=1.0)    # Pendulum's returns are <= 0
-    assert len(reached) == len(missed) == len(SEEDS) + 1
+    assert len(reached.seeds) == len(missed.seeds) == len(SEEDS)
     for k, seed in enumerate(SEEDS):
         folder = run_root / f"seed{seed}"
         evaluations = read_rows(folder / "evaluations.csv")
         episodes = read_rows(folder / "episodes.csv")
         metadata = load_run(folder).metadata
-        row = reached[k]
+        row = reached.seeds[k]
         assert row["seed"] == seed
         assert row["final_step"] == int(evaluations[-1]["step"]) == 400
         assert row["final_return"] == pytest.approx(float(evaluations[-1]["mean_return"]))
@@ -190,13 +190,13 @@ def test_results_table_numbers_are_the_csv_values(runs, run_root) -> None:
         assert row["wall_time"] == pytest.approx(max(metadata["wall_time"], float(evaluations[-1]["wall_time"]),
                                                      float(episodes[-1]["wall_time"])))
         assert row["status"] == "complete"
-        assert not missed[k]["reached"] and missed[k]["steps_to_threshold"] is None
-        assert missed[k]["time_to_threshold"] is None
-    finals = [r["final_return"] for r in reached[:-1]]
-    summary = reached[-1]
+        assert not missed.seeds[k]["reached"] and missed.seeds[k]["steps_to_threshold"] is None
+        assert missed.seeds[k]["time_to_threshold"] is None
+    finals = [r["final_return"] for r in reached.seeds]
+    summary = reached.summary
     assert summary["seed"] == "mean ± std" and summary["reached"] == "2/2"
     assert summary["final_return"] == pytest.approx((np.mean(finals), np.std(finals, ddof=1)))
-    assert missed[-1]["reached"] == "0/2" and missed[-1]["steps_to_threshold"] is None
+    assert missed.summary["reached"] == "0/2" and missed.summary["steps_to_threshold"] is None
 
     markdown = str(tables.display_table(missed))
     lines = markdown.splitlines()
@@ -204,7 +204,7 @@ def test_results_table_numbers_are_the_csv_values(runs, run_root) -> None:
     assert lines[2 + len(SEEDS) + 2] == ""  # header, seeds, mean and std rows, then the caption
     assert lines[2].startswith("| 3 |") and lines[3].startswith("| 10 |")
     assert "not reached" in lines[2] and "not reached (0/2)" in lines[4] and lines[5].startswith("| ± std |")
-    assert f"| {missed[0]['final_return']:.1f} |" in lines[2]  # one last-evaluation step: in the caption
+    assert f"| {missed.seeds[0]['final_return']:.1f} |" in lines[2]  # one last-evaluation step: in the caption
     assert "All seeds: 400 steps, last evaluation at 400." in markdown
     first = tables.display_table(reached).splitlines()[2].split(" | ")[4]
     assert first.startswith("0.1k, ")  # steps to threshold: the first evaluation's, 100
@@ -248,10 +248,10 @@ def test_up_to_and_window_mean_cut_the_run_at_a_step(runs) -> None:
         analysis.window_mean(run, 0)
     # the steps and wall time trained are those of the cut run, not of metadata.json's whole run
     steps, wall = run_folders.trained_so_far(early)
-    assert steps == cut < run_folders.trained_so_far(run)[0]
+    assert steps == cut < run_folders.trained_so_far(run).steps
     kept = (early.episodes["wall_time"][-1], early.evaluations["wall_time"][-1])  # rows up to the cut
-    assert wall == pytest.approx(max(map(float, kept))) and wall < run_folders.trained_so_far(run)[1]
-    row = analysis.results_table([early])[0]
+    assert wall == pytest.approx(max(map(float, kept))) and wall < run_folders.trained_so_far(run).wall_time
+    row = analysis.results_table([early]).seeds[0]
     assert (row["final_step"], row["total_steps"]) == (cut, cut)
     assert run_folders.up_to(run, 10**9).metadata == run.metadata  # past the end: the run as it is
 
@@ -293,7 +293,7 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
     (arm_dir / "seed10" / "config.json").write_text(json.dumps({**config, "train": {**config["train"], "seed": 10}}))
 
     arm_dirs = [tmp_path / "ablations" / "td3-online"]  # as grids.pairings names them
-    (ablation,) = analysis.ablations(runs, arm_dirs)
+    (ablation,) = grouping.ablations(runs, arm_dirs)
     assert ablation.name == "td3-online" and ablation.seeds == [3]
     assert ablation.changed == {"behavior_actor": ("target", "online")}
     assert ablation.budget_steps == 200
@@ -307,16 +307,16 @@ def test_ablations_pair_the_shared_seeds_at_the_arms_budget(run_root, runs, tmp_
     assert f"| mean ± std | {reference[0]:.1f} | {arm[0]:.1f} | +10.0 |" in table  # one seed: no std
     assert "up to step 200, per seed" in table and r"behavior\_actor=online" in table.latex
     assert plotting.plot_ablation(ablation).get_title() == "TD3 ablation td3-online: first 200 steps"
-    assert analysis.ablations(runs, [tmp_path / "missing"]) == []
+    assert grouping.ablations(runs, [tmp_path / "missing"]) == []
 
     # at a chosen step: both sides cut there, and only the seeds of both that have reached it
-    (at_100,) = analysis.ablations(runs, arm_dirs, at_step=100)
+    (at_100,) = grouping.ablations(runs, arm_dirs, at_step=100)
     assert at_100.budget_steps == 100 and at_100.seeds == [3]
     assert at_100.reference[0].evaluations["step"].max() == at_100.arm[0].evaluations["step"].max() == 100
-    assert analysis.ablations(runs, arm_dirs, at_step=300) == []  # the arm stopped at 200
+    assert grouping.ablations(runs, arm_dirs, at_step=300) == []  # the arm stopped at 200
     short_reference = [run_folders.up_to(run, 150) for run in runs]
-    assert analysis.ablations(short_reference, arm_dirs, at_step=200) == []
-    assert analysis.ablations(short_reference, arm_dirs, at_step=100)[0].seeds == [3]
+    assert grouping.ablations(short_reference, arm_dirs, at_step=200) == []
+    assert grouping.ablations(short_reference, arm_dirs, at_step=100)[0].seeds == [3]
 
 
 def test_evaluation_spread_counts_the_evaluations_of_the_last_steps(runs) -> None:
@@ -346,7 +346,7 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
     out = capsys.readouterr().out
     assert "loaded 2 runs" in out and "nothing is trained here" in out and "DDPG runs for the comparisons: 0" in out
     assert not shown
-    table = notebook.run_listing(found.runs)
+    table = sentences.run_listing(found.runs)
     assert "| seed3 | 3 | complete | 400/400 |" in str(table).replace(f"{run_root}/", "")
 
     # runs of another env are not used: the notebook trains instead, and says why (the training is stubbed)
@@ -358,7 +358,7 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
     assert "are of Pendulum-v1, not Hopper-v5" in out and "Training 20,000 steps per seed" in out
     ((agent, cfg, folder),) = trained
     # sweeps/reported.toml's TD3, whatever the library's default, warming up for a fifth of the 20,000 steps
-    reported = next(arm for arm in load_sweep(notebook.REPORTED).arms if arm.name == "td3").agent_config
+    reported = next(arm for arm in load_sweep(protocol.REPORTED).arms if arm.name == "td3").agent_config
     assert agent == replace(reported, learning_starts=4_000) and agent.behavior_actor == "target"
     assert (cfg.env_id, cfg.total_steps, cfg.seed, cfg.eval_every) == ("Hopper-v5", 20_000, 0, 5000)
     assert folder.parts[-3:] == ("notebook-runs", "td3", "seed0")
@@ -367,5 +367,5 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
 def test_shown_path_is_relative_to_the_checkout_inside_it_and_unchanged_outside(tmp_path) -> None:
     from hw4lib import notebook
 
-    assert notebook.shown_path(notebook.ROOT / "results" / "td3") == "results/td3"
+    assert notebook.shown_path(protocol.ROOT / "results" / "td3") == "results/td3"
     assert notebook.shown_path(tmp_path) == str(tmp_path)

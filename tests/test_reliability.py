@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from hw4lib import DDPGConfig, TrainConfig, load_agent, resume, train
-from hw4lib.runs import RunFolderError, load_checkpoint
+from hw4lib.runs import RunFolder, RunFolderError
 from tests.helpers import assert_same_run, deterministic_rows, folder_bytes, stop_group
 
 DRIVER = Path(__file__).with_name("kill_driver.py")
@@ -84,8 +84,8 @@ def test_ctrl_c_finishes_the_episode_checkpoints_and_resume_equals_uninterrupted
         "Ctrl-C at step 900: finishing episode 5, then a checkpoint and stop (Ctrl-C again stops at once)",
         f"stopped at step 1000, the end of episode 5, with a checkpoint; continue with: python -m hw4lib resume "
         f"{run_dir}"]
-    state = load_checkpoint(run_dir)["state"]
-    assert state["step"] == 1000 and state["last_checkpoint"] == 600  # the extra one; the schedule unmoved
+    state = RunFolder(run_dir).load_checkpoint().state
+    assert state.step == 1000 and state.last_checkpoint == 600  # the extra one; the schedule unmoved
     assert len(deterministic_rows(run_dir / "episodes.csv")) == 5
     assert json.loads((run_dir / "metadata.json").read_text())["status"] == "stopped"
     out = cli_resume(run_dir)
@@ -131,15 +131,15 @@ def small(run_dir, total=600, **agent):
 def test_truncated_checkpoint_falls_back_to_previous(tmp_path, capsys):
     run_dir = tmp_path / "run"
     small(run_dir)
-    good_previous = load_checkpoint(run_dir)  # sanity: loads
+    good_previous = RunFolder(run_dir).load_checkpoint()  # sanity: loads
     data = (run_dir / "checkpoint.pt").read_bytes()
     (run_dir / "checkpoint.pt").write_bytes(data[: len(data) // 3])
-    state = load_checkpoint(run_dir)
-    assert state["state"]["step"] < good_previous["state"]["step"]  # the older one
+    state = RunFolder(run_dir).load_checkpoint()
+    assert state.state.step < good_previous.state.step  # the older one
     assert "warning: checkpoint.pt: " in capsys.readouterr().err  # and it says so
     (run_dir / "checkpoint.prev.pt").write_bytes(b"garbage")
     with pytest.raises(RunFolderError, match="no usable checkpoint .*checkpoint.pt: .*checkpoint.prev.pt: "):
-        load_checkpoint(run_dir)
+        RunFolder(run_dir).load_checkpoint()
 
 
 class Payload:
@@ -160,7 +160,7 @@ def test_malicious_pickle_is_refused_and_never_runs(tmp_path, target):
     torch.save({"agent": Payload(str(marker)), "actor": Payload(str(marker))}, run_dir / target)
     (run_dir / "checkpoint.prev.pt").unlink()
     with pytest.raises(RunFolderError):
-        (load_agent if target == "final.pt" else load_checkpoint)(run_dir)
+        load_agent(run_dir) if target == "final.pt" else RunFolder(run_dir).load_checkpoint()
     assert not marker.exists()
     # and the plain-pickle route really would have run it: the test payload is live
     torch.load(run_dir / target, weights_only=False)
@@ -184,8 +184,8 @@ def test_non_finite_loss_stops_with_step_and_keeps_checkpoint(tmp_path, monkeypa
 
     with pytest.raises(NumericalError, match="non-finite critic loss at step 350 "):
         small(tmp_path / "run")
-    state = load_checkpoint(tmp_path / "run")
-    assert 200 <= state["state"]["step"] < 350
+    state = RunFolder(tmp_path / "run").load_checkpoint()
+    assert 200 <= state.state.step < 350
     monkeypatch.setattr(agents.DDPG, "update", real_update)
     resume(tmp_path / "run", progress=False)  # the kept checkpoint is good
 
@@ -220,11 +220,12 @@ def test_guard_checks_actor_loss_and_parameters_after_every_update(tmp_path, mon
     monkeypatch.setattr(agents.DDPG, "update", poisoned)
     with pytest.raises(NumericalError, match=f"non-finite {what} at step 350[ ,]"):
         small(tmp_path / "run")
-    assert 200 <= load_checkpoint(tmp_path / "run")["state"]["step"] < 350  # the last good one stays
+    assert 200 <= RunFolder(tmp_path / "run").load_checkpoint().state.step < 350  # the last good one stays
 
 
 def test_a_torn_last_csv_row_is_never_read(tmp_path):
-    from hw4lib.runs import load_run, read_csv
+    from hw4lib.files import read_csv
+    from hw4lib.runs import load_run
 
     run_dir = tmp_path / "run"
     small(run_dir, total=600)
@@ -255,12 +256,11 @@ def test_resume_of_a_finished_run_changes_nothing(tmp_path):
 
 
 def test_a_folder_being_trained_is_refused_to_a_second_trainer(tmp_path):
-    from hw4lib.runs import one_trainer
 
     run_dir = tmp_path / "run"
     small(run_dir)
     before = folder_bytes(run_dir)
-    with one_trainer(run_dir):  # another trainer holds the folder (a second open file: flock conflicts)
+    with RunFolder(run_dir).lock():  # another trainer holds the folder (a second open file: flock conflicts)
         with pytest.raises(RunFolderError, match="being trained by another process"):
             resume(run_dir, total_steps=TrainConfig().total_steps, progress=False)
         with pytest.raises(RunFolderError, match="being trained by another process"):
@@ -272,10 +272,9 @@ def test_a_folder_being_trained_is_refused_to_a_second_trainer(tmp_path):
 
 
 def _locked(run_dir) -> bool:
-    from hw4lib.runs import one_trainer
 
     try:
-        with one_trainer(run_dir):
+        with RunFolder(run_dir).lock():
             return False
     except RunFolderError:
         return True

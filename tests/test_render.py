@@ -230,8 +230,8 @@ threads = torch.get_num_threads()
 # the same episodes without a camera, through the evaluation's own path
 from hw4lib.envs import make_env
 from hw4lib.rollout import evaluate, numerics
-from hw4lib.runs import load_agent, read_train_config
-cfg, env = read_train_config(run), make_env("Hopper-v5")
+from hw4lib.runs import RunFolder, load_agent
+cfg, env = RunFolder(run).train_config(), make_env("Hopper-v5")
 with numerics(cfg):
     unfilmed = evaluate(load_agent(run), env, [3, 4]).tolist()
 env.close()

@@ -11,7 +11,7 @@ from dataclasses import replace
 import pytest
 import torch
 
-from hw4lib import TD3Config, TrainConfig, runs, train, training
+from hw4lib import TD3Config, TrainConfig, analysis, grouping, protocol, runs, train, training
 from hw4lib.runs import RunFolder
 from tests.conftest import SMOKE_ENV
 from tests.helpers import assert_same_run
@@ -26,11 +26,11 @@ def test_a_run_killed_between_its_closing_checkpoint_and_its_metadata_is_closed_
     out = drive(run_dir, "train", "close", 1)
     assert out.returncode == -9, (out.returncode, out.stderr)  # killed with the final checkpoint saved
     assert runs.read_json(run_dir / runs.METADATA)["status"] == "running"
-    assert not runs.is_complete(run_dir, 1400)  # so a sweep would submit it again
+    assert not runs.RunFolder(run_dir).is_complete(1400)  # so a sweep would submit it again
     out = drive(run_dir, "resume")
     assert out.returncode == 0, out.stderr
     assert runs.read_json(run_dir / runs.METADATA)["status"] == "complete"
-    assert runs.is_complete(run_dir, 1400)
+    assert runs.RunFolder(run_dir).is_complete(1400)
     assert_same_run(straight, run_dir)
 
 
@@ -41,7 +41,7 @@ def test_a_sweep_closes_such_a_run_too(tmp_path):
     from tests.kill_driver import AGENT, TRAIN
 
     run = training.run_to_budget(AGENT, TRAIN, run_dir)
-    assert run.metadata["status"] == "complete" and runs.is_complete(run_dir, TRAIN.total_steps)
+    assert run.metadata["status"] == "complete" and runs.RunFolder(run_dir).is_complete(TRAIN.total_steps)
 
 
 def test_the_progress_bar_closes_on_every_exception(tmp_path, monkeypatch):
@@ -97,8 +97,8 @@ def test_the_cli_summary_and_the_notebook_give_the_same_numbers_on_the_committed
 
     assert cli.main(["summary", "results", "--at-step", "300000", "--figure", "build/test-summary.png"]) in (0, None)
     printed = capsys.readouterr().out
-    td3 = load_runs(notebook.ROOT / "results" / "td3")
-    arms = notebook.arms(td3, notebook.ROOT / "results", at_step=300_000)  # notebook 03's appendix path
+    td3 = load_runs(protocol.ROOT / "results" / "td3")
+    arms = notebook.arms(td3, protocol.ROOT / "results", at_step=300_000)  # notebook 03's appendix path
     assert [a.name for a in arms] == ["td3-256-256-lr3e-4", "td3-bf16", "td3-online"]
     result = analysis.summary({"TD3": td3, **{a.name: a.arm for a in arms}}, [(a.name, "TD3") for a in arms],
                               step=300_000)
@@ -116,12 +116,12 @@ def test_summary_writes_nothing_into_the_results_it_reads(tmp_path):
 
     from hw4lib import notebook
 
-    before = subprocess.run(["git", "status", "--porcelain", "results"], cwd=notebook.ROOT, capture_output=True,
+    before = subprocess.run(["git", "status", "--porcelain", "results"], cwd=protocol.ROOT, capture_output=True,
                             text=True).stdout
-    out = subprocess.run([sys.executable, "-m", "hw4lib", "summary", "results"], cwd=notebook.ROOT,
+    out = subprocess.run([sys.executable, "-m", "hw4lib", "summary", "results"], cwd=protocol.ROOT,
                          capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
-    after = subprocess.run(["git", "status", "--porcelain", "results"], cwd=notebook.ROOT, capture_output=True,
+    after = subprocess.run(["git", "status", "--porcelain", "results"], cwd=protocol.ROOT, capture_output=True,
                            text=True).stdout
     assert after == before, after
     assert "figure: build/summary/results.png" in out.stdout
@@ -174,14 +174,14 @@ def test_each_exploring_actor_default_is_the_one_its_registered_rule_chose():
     from hw4lib import notebook
     from hw4lib.runs import load_runs
 
-    results = notebook.ROOT / "results"
+    results = protocol.ROOT / "results"
     table = notebook.exploring_actor({algo: load_runs(results / algo) for algo in ("td3", "ddpg")}, results)
     cells = [[c.strip() for c in line.strip("|").split("|")] for line in str(table).splitlines()[2:]
              if line.startswith("| ")]
     rows = {row[0]: row for row in cells}
     for algo, row in rows.items():
-        assert row[1] == str(notebook.RULE_PAIRS), row  # the rule has all its pairs: a verdict, not "waits"
-        chosen = "online" if float(row[3]) >= notebook.RULE_T else "target"
+        assert row[1] == str(analysis.RULE_PAIRS), row  # the rule has all its pairs: a verdict, not "waits"
+        chosen = "online" if float(row[3]) >= analysis.RULE_T else "target"
         assert row[4].endswith(f"default '{chosen}'"), row
     assert rows["TD3"][4] == "t ≥ 2.26: switch to 'online'; default 'online'"  # the README's two sentences
     assert rows["DDPG"][4] == "t < 2.26: stay 'target'; default 'target'"
@@ -194,7 +194,7 @@ def test_each_exploring_actor_default_is_the_one_its_registered_rule_chose():
 def _peer_folders():
     from hw4lib import notebook
 
-    return sorted(p for p in (notebook.ROOT / "results" / "peers" / "sb3-td3").glob("seed*")
+    return sorted(p for p in (protocol.ROOT / "results" / "peers" / "sb3-td3").glob("seed*")
                   if RunFolder(p).started() and RunFolder(p).metadata().get("status") == "complete")
 
 
@@ -205,7 +205,7 @@ def test_a_peer_folder_reads_through_summary_and_the_analysis_like_any_group(cap
     from hw4lib.envs import make_env
     from hw4lib.rollout import evaluate, evaluation_seeds, numerics
 
-    groups, _ = analysis.load_groups(notebook.ROOT / "results")
+    groups, _ = grouping.load_groups(protocol.ROOT / "results")
     peer = groups["sb3-td3"]
     folder = RunFolder(_peer_folders()[0])
     config = folder.section("peer")  # as notebook 03 reads it
@@ -218,9 +218,9 @@ def test_a_peer_folder_reads_through_summary_and_the_analysis_like_any_group(cap
     assert "### sb3-td3 (" in out and "| td3-online over sb3-td3 |" in out
     assert str(tables.interval_table([estimate])).count("| sb3-td3 |") == 1
     # its final.pt is SB3's actor in our layout: our episode runner gives back the recorded last evaluation
-    run, cfg = folder.load(), folder.train_config()
+    run, cfg = runs.load_run(folder.path), folder.train_config()
     env = make_env(cfg.env_id)
     with numerics(cfg):
-        returns = evaluate(folder.agent(), env, evaluation_seeds(cfg.seed, cfg.eval_episodes))
+        returns = evaluate(runs.load_agent(folder.path), env, evaluation_seeds(cfg.seed, cfg.eval_episodes))
     env.close()
     assert returns.mean() == pytest.approx(run.evaluations["mean_return"][-1], rel=1e-3)

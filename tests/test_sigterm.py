@@ -22,7 +22,7 @@ from hw4lib import DDPGConfig, TD3Config, TrainConfig, train
 from hw4lib.cli import _render_line, main
 from hw4lib.errors import PROG
 from hw4lib.rollout import evaluation_seeds
-from hw4lib.runs import RunFolder, load_checkpoint
+from hw4lib.runs import RunFolder
 from tests.helpers import assert_same_run, deterministic_rows, folder_bytes, stop_group
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,7 +100,7 @@ def assert_stopped_at(run_dir: Path, step: int, episode: int) -> None:
     assert (meta["status"], meta["step"]) == ("stopped", step), meta
     state = RunFolder(run_dir).state()
     assert (state.status, state.step) == ("stopped", step), state
-    assert load_checkpoint(run_dir)["state"]["step"] == step
+    assert RunFolder(run_dir).load_checkpoint().state.step == step
     rows = deterministic_rows(run_dir / "episodes.csv")
     assert (len(rows), int(rows[-1]["step"])) == (episode, step)
 
@@ -154,7 +154,7 @@ def test_a_second_sigterm_stops_at_once_and_says_what_resume_will_do(tmp_path):
     assert out.stderr.splitlines() == [
         f"stopped at once at step 300; the steps since the checkpoint at step 200 are lost; continue with: "
         f"{PROG} resume {run_dir}"]
-    assert load_checkpoint(run_dir)["state"]["step"] == 200
+    assert RunFolder(run_dir).load_checkpoint().state.step == 200
     assert len(deterministic_rows(run_dir / "episodes.csv")) == 1
 
 

@@ -6,7 +6,7 @@ import shutil
 
 import pytest
 
-from hw4lib import analysis
+from hw4lib import analysis, grouping
 from hw4lib.cli import main
 from hw4lib.config import DDPGConfig, TD3Config, TrainConfig
 
@@ -47,11 +47,11 @@ def test_the_readme_layout_makes_a_group_per_algorithm(trained, tmp_path, capsys
     runs = tmp_path / "runs"
     for name in ("td3-s0", "td3-s1", "ddpg-s0"):
         copy(trained, name, runs / name)
-    found = analysis.find_groups(runs)
+    found = grouping.find_groups(runs)
     assert held(found.groups) == {"ddpg": ["ddpg-s0"], "td3": ["td3-s0", "td3-s1"]}
     assert [(g.name, g.folders, g.note) for g in found.by_settings] == [
         ("ddpg", ["ddpg-s0"], ""), ("td3", ["td3-s0", "td3-s1"], "")]
-    groups, pairs = analysis.load_groups(runs)
+    groups, pairs = grouping.load_groups(runs)
     assert held(groups) == {"ddpg": ["ddpg-s0"], "td3": ["td3-s0", "td3-s1"]}
     assert pairs == []
     assert main(["summary", str(runs), "--versus", "td3:ddpg", "--figure", str(tmp_path / "f.png")]) == 0
@@ -68,7 +68,7 @@ def test_a_folder_of_seed_runs_keeps_its_group_beside_loose_runs(trained, tmp_pa
     copy(trained, "ddpg-s0", runs / "ddpg" / "seed1", seed=1)
     copy(trained, "td3-s0", runs / "td3-s0")
     copy(trained, "ddpg-s0", runs / "ddpg-s2", seed=2)  # the folder group's settings, but not in its folder
-    found = analysis.find_groups(runs)
+    found = grouping.find_groups(runs)
     assert held(found.groups) == {
         "ddpg": ["seed0", "seed1"], "ddpg-2": ["ddpg-s2"], "td3": ["td3-s0"]}
     assert [(g.name, g.note) for g in found.by_settings] == [
@@ -89,7 +89,7 @@ def test_runs_of_other_settings_are_not_merged_but_a_longer_budget_is_the_same_s
     copy(trained, "td3-s0", runs / "td3-s2", seed=2, eval_every=150)
     copy(trained, "td3-s1", runs / "td3-s3", seed=3, torch_threads=2)  # how it ran, not what it learned
     resume(runs / "td3-s0", total_steps=400, progress=False)  # extended: still the same settings
-    found = analysis.find_groups(runs)
+    found = grouping.find_groups(runs)
     assert held(found.groups) == {
         "td3": ["td3-s0", "td3-s3"], "td3-2": ["td3-s1"], "td3-3": ["td3-s2"]}
     notes = {g.name: g.note for g in found.by_settings}
@@ -102,7 +102,7 @@ def test_a_seed_twice_in_one_settings_makes_a_second_group_not_a_dropped_run(tra
     for name in ("td3-s0", "td3-s1"):
         copy(trained, name, runs / name)
     copy(trained, "td3-s0", runs / "td3-s0-again")
-    found = analysis.find_groups(runs)
+    found = grouping.find_groups(runs)
     assert held(found.groups) == {
         "td3": ["td3-s0", "td3-s1"], "td3-s0-again": ["td3-s0-again"]}
     assert found.by_settings[1].note == "the settings of td3, whose seed 0 it repeats: a group of its own, not pooled"
@@ -115,11 +115,11 @@ def test_seed_runs_lying_directly_under_the_root_are_named_after_it(trained, tmp
     copy(trained, "ddpg-s0", root / "seed0")
     copy(trained, "ddpg-s0", root / "seed1", seed=1)
     copy(trained, "td3-s0", root / "seed0-td3")  # another algorithm, named by no seed alone: <algo>-<env>
-    found = analysis.find_groups(root)
+    found = grouping.find_groups(root)
     assert held(found.groups) == {
         "ddpg": ["seed0", "seed1"], "seed0-td3": ["seed0-td3"]}
     copy(trained, "td3-s1", root / "seed1-td3")
-    assert held(analysis.find_groups(root).groups) == {
+    assert held(grouping.find_groups(root).groups) == {
         "ddpg": ["seed0", "seed1"], "td3-Pendulum-v1": ["seed0-td3", "seed1-td3"]}
     assert main(["summary", str(root), "--figure", str(tmp_path / "f.png")]) == 0
     out = capsys.readouterr().out
@@ -131,6 +131,6 @@ def test_a_sweeps_own_folder_gives_its_seed_runs_to_its_grid_and_groups_none_twi
     from pathlib import Path
 
     td3 = Path(__file__).resolve().parents[1] / "results" / "td3"  # seed0..9 lie directly under it, and its grid
-    found = analysis.find_groups(td3)
+    found = grouping.find_groups(td3)
     assert {name: len(runs) for name, runs in found.groups.items()} == {"td3": 10, "td3-online": 10}
     assert found.by_settings == []

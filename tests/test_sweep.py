@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from hw4lib import runs, sweep
+from hw4lib import grouping, runs, sweep
 from hw4lib.cli import main
 from tests.helpers import dask_scheduler_command, dask_worker_command, folder_bytes, stop_group
 
@@ -86,7 +86,7 @@ def wait_for(condition, timeout: float, what: str, poll: float = 0.05):
 
 
 def free(folder: Path) -> bool:
-    return not runs.is_locked(folder)
+    return not runs.RunFolder(folder).is_locked()
 
 
 def listening(pid: int) -> list[tuple[int, str, int]]:
@@ -186,7 +186,7 @@ def test_a_folder_held_by_another_process_is_waited_for_in_one_line(tmp_path, ca
     held, release = threading.Event(), threading.Event()
 
     def orphan() -> None:  # stands in for a run of an earlier sweep that still trains the folder
-        with runs.one_trainer(tmp_path / "out" / "td3" / "seed0"):
+        with runs.RunFolder(tmp_path / "out" / "td3" / "seed0").lock():
             held.set()
             release.wait(60)
 
@@ -220,7 +220,8 @@ def test_driver_killed_then_the_same_command_finishes_untouched_and_identical(lo
         driver = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         # finished: final weights and the closing checkpoint written (a kill between the two leaves a run to resume)
-        finished = wait_for(lambda: [c for c in CELLS if runs.is_complete(out / c[0] / f"seed{c[1]}", 1600)], 300,
+        finished = wait_for(lambda: [c for c in CELLS
+                                     if runs.RunFolder(out / c[0] / f"seed{c[1]}").is_complete(1600)], 300,
                             "a first run to finish")
         driver.kill()  # SIGKILL: no clean-up of any kind
         driver.wait(timeout=30)
@@ -360,14 +361,15 @@ def test_summary_of_a_sweep_folder_pairs_its_arms_by_the_grid_kept_in_them(local
     from hw4lib import analysis, tables
 
     grid = (GRID.replace("[arms.td3]", "[arms.reference]").replace("[arms.td3-online]", "[arms.online]")
-            .replace('folder = "ablations/td3-online"\n', "").replace('paired_with = "td3"', 'paired_with = "reference"'))
+            .replace('folder = "ablations/td3-online"\n', "")
+            .replace('paired_with = "td3"', 'paired_with = "reference"'))
     moved = tmp_path / "elsewhere" / "grid-out"  # another root, other arm names: only the kept grid tells
     for source, arm in (("td3", "reference"), ("ablations/td3-online", "online")):
         shutil.copytree(local_sweep / source, moved / arm, ignore=shutil.ignore_patterns("sweep-*", "*.pt"))
         (moved / arm / "sweep-grid.toml").write_text(grid)
     assert main(["summary", str(moved), "--figure", str(tmp_path / "f.png")]) == 0
     out = capsys.readouterr().out
-    expected = analysis.ablations(runs.load_runs(local_sweep / "td3"), [local_sweep / "ablations" / "td3-online"])[0]
+    expected = grouping.ablations(runs.load_runs(local_sweep / "td3"), [local_sweep / "ablations" / "td3-online"])[0]
     assert expected.name == "td3-online"
     rows = [line for line in str(tables.ablation_table(expected)).splitlines()
             if line.startswith(("| 0 |", "| 1 |", "| mean"))]

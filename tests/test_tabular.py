@@ -8,6 +8,7 @@ import itertools
 import numpy as np
 import pytest
 
+from hw4lib import problem1 as p1
 from hw4lib import tabular as tb
 
 KINDS = ("kl", "euclidean")
@@ -78,14 +79,9 @@ def test_q_advantage_and_occupancy_identities() -> None:
 
 
 def test_performance_difference_lemma() -> None:
-    rng = _rng(3)
-    for _ in range(200):
-        S, A = int(rng.integers(2, 8)), int(rng.integers(2, 5))
-        mdp = tb.random_mdp(S, A, float(rng.uniform(0, 0.99)), rng)
-        pi, pi2 = tb.random_policy(S, A, rng), tb.random_policy(S, A, rng)
-        rho = rng.dirichlet(np.ones(S))
-        lhs = (tb.policy_evaluation(mdp, pi2) - tb.policy_evaluation(mdp, pi)) @ rho
-        assert abs(lhs - tb.performance_difference(mdp, pi2, pi, rho)) < 1e-10
+    # 200 random pairs on random MDPs (2-8 states, gamma up to 0.99): both sides agree to 1e-10
+    result = p1.check_performance_difference(_rng(3), n_pairs=200)
+    assert result.holds, result.error
 
 
 def test_policy_iteration_satisfies_bellman_optimality() -> None:
@@ -183,18 +179,13 @@ def test_kl_update_is_stable_for_huge_steps() -> None:
 @pytest.mark.parametrize("kind", KINDS)
 def test_monotonic_improvement_over_200_mdps(kind: str) -> None:
     rng = _rng(9)
-    worst = np.inf
     for i, eta in itertools.product(range(200), (0.3, 5.0)):
         mdp = tb.random_mdp(5, 3, 0.9, rng)
         rho = rng.dirichlet(np.ones(5))
         pis = tb.iterate_updates(mdp, tb.random_policy(5, 3, rng), eta, kind, 8)
-        V = [tb.policy_evaluation(mdp, p) for p in pis]
-        for k in range(8):
-            D = tb.distance(pis[k + 1], pis[k], kind)
-            dV = V[k + 1] - V[k]
-            bound = tb.occupancy(mdp, pis[k + 1], rho) @ D / (eta * (1 - mdp.gamma))
-            worst = min(worst, dV.min(), (dV - D / eta).min(), dV @ rho - bound)
-    assert worst >= -1e-12
+        # monotone at every state, with the per-state and occupancy-weighted bounds of the proof of 1(c)
+        margins = p1.improvement_margins(mdp, pis, rho, eta, kind)
+        assert margins.holds, (i, eta, margins)
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -153,7 +153,7 @@ def test_sweep_resume_refuses_other_settings(tmp_path):
 
 
 def test_runs_from_before_the_manual_update_continue_on_autograd_whatever_is_asked(tmp_path):
-    from hw4lib.runs import read_agent_config
+    from hw4lib.runs import RunFolder
     from hw4lib.training import check_same_settings
 
     run = small_run(tmp_path, "old", total=300, path="autograd")
@@ -161,7 +161,7 @@ def test_runs_from_before_the_manual_update_continue_on_autograd_whatever_is_ask
     config = json.loads(config_path.read_text())
     assert config["agent"].pop("update_path") == "autograd"  # recorded as taken
     config_path.write_text(json.dumps(config))
-    assert read_agent_config(run.run_dir).update_path == "autograd"  # no field: the path of its time
+    assert RunFolder(run.run_dir).agent_config().update_path == "autograd"  # no field: the path of its time
     # a sweep asking for the default path (manual) continues it on its own path: not a different setting
     check_same_settings(run.run_dir, replace(run.agent_config, update_path="manual"), run.train_config)
     resume(run.run_dir, total_steps=600, progress=False)
@@ -169,17 +169,17 @@ def test_runs_from_before_the_manual_update_continue_on_autograd_whatever_is_ask
 
 
 def test_runs_from_before_flushing_read_as_unflushed_and_can_switch_it_on(tmp_path):
-    from hw4lib.runs import read_train_config
+    from hw4lib.runs import RunFolder
 
     run = small_run(tmp_path, "old", total=600)  # ends at an episode end: extended from step 600 itself
     config_path = run.run_dir / "config.json"
     config = json.loads(config_path.read_text())
     assert config["train"].pop("flush_denormals") is True  # new runs flush by default
     config_path.write_text(json.dumps(config))
-    assert read_train_config(run.run_dir).flush_denormals is False
+    assert RunFolder(run.run_dir).train_config().flush_denormals is False
 
     resume(run.run_dir, total_steps=900, flush_denormals=True, progress=False)
-    assert read_train_config(run.run_dir).flush_denormals is True
+    assert RunFolder(run.run_dir).train_config().flush_denormals is True
     extended = json.loads((run.run_dir / "metadata.json").read_text())["extended"]
     assert [(e["total_steps"], e["flush_denormals"], e["from_step"]) for e in extended] == [(900, True, 600)]
 

@@ -1,0 +1,200 @@
+"""Every sentence the Hopper notebooks state about the runs they show, computed from the loaded runs (their
+configs, records and metadata), never written for one set of runs: what was run and for how long, whose runs
+they are, how they were evaluated, whether they are long enough to read, where they deviate from the handout,
+and the interval estimates in words. Pure text from loaded runs: the folders are ``notebook``'s to read.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .analysis import estimate, iqm
+from .config import AGENT_CONFIGS, differences
+from .machine import git_commit
+from .notebook import Runs, exploring_actor, shown_path
+from .protocol import RESULTS
+from .runs import trained_so_far
+from .tables import count, hyperparameter_table, make_table, seeds_text
+
+def run_listing(runs: list):
+    """The run folders as a table: seed, status, steps trained, episodes and evaluations."""
+    listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.metadata.get("status", "?"),
+                f"{trained_so_far(run).steps:,}/{run.train_config.total_steps:,}", f"{len(run.episodes['episode'])}",
+                f"{len(run.evaluations['step'])}"] for run in runs]
+    running = [run for run in runs if run.metadata.get("status") != "complete"]
+    return make_table(["run folder", "seed", "status", "env steps", "training episodes", "evaluations"], listing,
+                      caption="" if not running else f"{len(running)} of {count(len(runs), 'run')} "
+                      f"{'is' if len(running) == 1 else 'are'} not complete: the "
+                      "figures and tables show them as far as they got.")
+
+def _steps(values: list[int]) -> str:
+    values = sorted(set(values))
+    return f"{values[0]:,}" if len(values) == 1 else f"{values[0]:,} to {values[-1]:,}"
+
+def what_was_run(runs: list, name: str) -> str:
+    """How many seeds, how many steps, from which folder; how long the warm-up was; which budgets."""
+    warmups = [run.agent_config.learning_starts for run in runs]
+    return (f"{name}: {count(len(runs), 'run')} ({seeds_text([run.train_config.seed for run in runs])}) of "
+            f"{_steps([trained_so_far(run).steps for run in runs])} env steps on {runs[0].train_config.env_id}, "
+            f"the first {_steps(warmups)} of them uniform-random warm-up, from "
+            f"`{shown_path(Path(runs[0].run_dir).parent)}`, with the config below. {budgets_text(runs)}")
+
+def budgets_text(runs: list) -> str:
+    """Each run's budget as its folder records it: the budget it started with and every extension
+    (``resume --total-steps``), e.g. 'Seeds 0-4 were trained for 300,000 steps, then extended to 400,000 ...'."""
+    by_history: dict[tuple[int, ...], list[int]] = {}
+    for run in runs:
+        budgets = [run.train_config.total_steps]
+        for entry in run.metadata.get("extended", []):  # each continuation, with the budget it ran to
+            budgets.append(int(entry.get("total_steps", budgets[-1])))
+        first = budgets[1] if len(budgets) > 1 else budgets[0]  # the budget the run was started with
+        history = tuple(dict.fromkeys([first, *(b for b in budgets[1:] if b > first)]))
+        by_history.setdefault(history, []).append(run.train_config.seed)
+    if len(by_history) == 1 and len(next(iter(by_history))) == 1:
+        return f"Every run was trained to a budget of {next(iter(by_history))[0]:,} steps."
+    parts = []
+    for history, seeds in sorted(by_history.items()):
+        who = seeds_text(seeds)
+        who = who[0].upper() + who[1:]
+        if len(history) == 1:
+            parts.append(f"{who} {'was' if len(seeds) == 1 else 'were'} trained to {history[0]:,} steps.")
+        else:
+            parts.append(f"{who} {'was' if len(seeds) == 1 else 'were'} trained to {history[0]:,} steps, then "
+                         f"extended to {' and then '.join(f'{b:,}' for b in history[1:])} (`resume --total-steps`, "
+                         f"which replays the first {history[0]:,} bit for bit).")
+    return " ".join(parts)
+
+def whose_runs(found: Runs) -> str:
+    """Whose runs the Hopper sections show: the committed reference runs, or runs trained on given dates and
+    machines by this checkout (their metadata.json: start time, CPU, commit)."""
+    runs = found.runs + ([] if found.trained_here else found.others)  # both algorithms' runs, when loaded
+    dates = sorted({str(run.metadata.get("started", "?"))[:10] for run in runs})
+    when = dates[0] if len(dates) == 1 else f"between {dates[0]} and {dates[-1]}"
+    machine = [run.metadata.get("machine", {}) for run in runs]
+    cpus = sorted({m.get("cpu") or m.get("processor") or "?" for m in machine})
+    cores = sorted({m.get("cpus") for m in machine if m.get("cpus")})
+    where = " and ".join(cpus) + (f" ({'/'.join(map(str, cores))} cores)" if cores else "")
+    commits = sorted({str(run.metadata.get("git_commit", "?"))[:7] for run in runs})
+    if Path(found.source).resolve() == RESULTS.resolve():
+        return (f"The runs shown are the committed reference runs in `results/` ({count(len(runs), 'run')}, "
+                f"started {when}); `results/README.md` gives the command, date, commit and machine of each.")
+    head = git_commit()[:7]
+    by = (f"this checkout (commit {head})" if commits == [head] else
+          f"hw4lib at commit{'s' if len(commits) > 1 else ''} {', '.join(commits)}")
+    how = "by this notebook's budget switch (`HW4_TRAIN_STEPS`)" if found.trained_here else \
+        f"in `{shown_path(found.source)}`"
+    return (f"The runs shown are not the committed reference runs: {count(len(runs), 'run')} trained {how}, "
+            f"started {when} on {where} by {by}.")
+
+def evaluation_text(runs: list) -> str:
+    """How the runs were evaluated, from their configs."""
+    every = _steps([run.train_config.eval_every for run in runs])
+    episodes = _steps([run.train_config.eval_episodes for run in runs])
+    return (f"*Evaluation.* Every {every} env steps the training loop runs the deterministic policy "
+            f"$\\mu(s; \\theta)$, without noise, for {episodes} episodes on a separate env; an evaluation return is "
+            f"their mean. A run's *final eval* is its last evaluation, its *last three* the mean of its last three "
+            f"(one evaluation is a noisy draw: a trained policy fails on some episodes and not on others).")
+
+def too_short(runs: list, name: str) -> str | None:
+    """Why the numbers of ``runs`` say nothing about ``name``, or None: a run that never updated (it did not
+    get past its warm-up) or one with fewer than three evaluations after the warm-up (a last-three score
+    would then still hold an untrained policy's return)."""
+    idle = [run for run in runs if trained_so_far(run).steps <= run.agent_config.learning_starts]
+    if idle:
+        return (f"{count(len(idle), 'run')} of {name} never updated: {_steps([trained_so_far(r).steps for r in idle])} "
+                f"env steps, all within the {_steps([r.agent_config.learning_starts for r in idle])}-step warm-up. "
+                f"Its returns are those of an untrained policy and say nothing about {name}; the numbers below are "
+                f"not read.")
+    few = [run for run in runs
+           if int((np.asarray(run.evaluations["step"]) > run.agent_config.learning_starts).sum()) < 3]
+    if few:
+        return (f"{count(len(few), 'run')} of {name} {'has' if len(few) == 1 else 'have'} fewer than three "
+                f"evaluations after the warm-up: too short to tell anything about {name}; the numbers below are "
+                f"not read.")
+    return None
+
+def deviations_text(runs: list, source: Path) -> str:
+    """The two switches where the runs may deviate from the handout, with the values these runs used and the
+    library's default exploring actor, and where that default comes from."""
+    algo = runs[0].algo
+    warmups = sorted({run.agent_config.learning_starts for run in runs})
+    actors = sorted({run.agent_config.behavior_actor for run in runs})
+    default = AGENT_CONFIGS[algo]().behavior_actor
+    warmup = ("`learning_starts = 0`, as the handout: the actor acts and updates from $t = 1$" if warmups == [0] else
+              f"`learning_starts`, uniform-random actions without updates for the first {_steps(warmups)} steps "
+              f"(the TD3 paper's start-up; the handout acts with the actor and updates from $t = 1$)")
+    actor = " and ".join("the handout's target actor" if a == "target" else "the papers' online actor"
+                         for a in actors)
+    rule = ("the rule and its measurement are in 2.3, *Which actor explores*"
+            if exploring_actor({algo: runs}, source) is not None else
+            "chosen by a rule fixed before ten seed pairs of the reference runs, `results/README.md`")
+    return (f"Two settings can deviate from the handout, each a switch of the config: {warmup}; and "
+            f"`behavior_actor`, which actor explores (`'target'`: the handout's "
+            f"$\\mu(s_t; \\theta_{{\\text{{tar}}}})$; `'online'`: the papers' $\\mu(s_t; \\theta)$). These runs "
+            f"explore with {actor}; "
+            f"`{AGENT_CONFIGS[algo].__name__}`'s default is `'{default}'` ({rule}).")
+
+def hyperparameters(runs: list, meanings: bool = True):
+    """The first run's config with the handout's symbols (``tables.hyperparameter_table``), with a note
+    when the runs do not share one config."""
+    first = runs[0]
+    differ = sorted({name for run in runs[1:] for name in {**differences(first.agent_config, run.agent_config),
+                                                            **differences(replace(first.train_config, seed=0),
+                                                                          replace(run.train_config, seed=0))}})
+    if differ:
+        print(f"the {len(runs)} runs differ in {', '.join(differ)}; the table shows {first.run_dir.name}'s")
+    return hyperparameter_table(first, meanings=meanings)
+
+def spread(values: np.ndarray) -> str:
+    """mean ± sample std over seeds, with the interval of the mean (``analysis.estimate``: the 95% CI with
+    five seeds or more, the range with fewer)"""
+    if len(values) < 2:
+        return f"{values.mean():.1f} (one seed)"
+    e = estimate(values, np.mean)
+    return f"{e.point:.1f} ± {values.std(ddof=1):.1f} ({e.kind} of the mean [{e.low:.1f}, {e.high:.1f}])"
+
+def bracket(e: Any, digits: int = 1) -> str:
+    """' [95% CI 1306.7, 2770.3]' or ' [range ...]' of an ``analysis.Estimate``; '' when it has no interval."""
+    return f" [{e.kind} {e.low:.{digits}f}, {e.high:.{digits}f}]" if e.kind else ""
+
+def probability_text(comparison: Any, score: str = "last three") -> str:
+    """'P(A > B) = 0.56 [95% CI 0.28, 0.82]', and what it says: which side its interval puts ahead, or that
+    the interval holds 0.5 (the runs do not tell the two apart); the point alone without an interval."""
+    p = comparison.probability[score]
+    ahead, behind = comparison.label.split(" over ", 1)  # analysis.summary's "X over Y"
+    said = f"P({ahead} > {behind}) = {p.point:.2f}"
+    if not p.kind:
+        return f"{said} (no interval under five runs a side)"
+    reading = (f"the interval lies above 0.5, so {ahead} is ahead" if p.low > 0.5
+               else f"the interval lies below 0.5, so {behind} is ahead" if p.high < 0.5
+               else "the interval holds 0.5, so these runs do not tell the two apart")
+    return f"{said}{bracket(p, digits=2)}: {reading}"
+
+def interval_text(values: np.ndarray, statistic_name: str = "IQM") -> str:
+    """'IQM 2012.6 [95% CI 1306.7, 2770.3] over 10 seeds' (the range under five seeds)."""
+    e = estimate(values, iqm if statistic_name == "IQM" else np.mean)
+    return f"{statistic_name} {e.point:.1f}{bracket(e)} over {count(len(values), 'seed')}"
+
+
+def route_text(runs: list) -> str:
+    """How the runs computed their update's gradients, from their configs (the route each recorded when it
+    started): the losses above by autograd, or their hand-derived backward, which every agent checks against
+    the losses' autograd gradients when it is built (``agents.check_hand_derived``)."""
+    routes = sorted({(run.agent_config.update_path, run.agent_config.matmul) for run in runs})
+    named = []
+    for path, matmul in routes:
+        if path == "autograd":
+            named.append("by autograd from `critic_loss` and `actor_loss` (`update_path='autograd'`)")
+        else:
+            products = "oneDNN's" if matmul == "onednn" else "torch's BLAS"
+            named.append(f"by their hand-derived backward, `handgrad.critic_grads` and `handgrad.actor_grads` "
+                         f"(`update_path='manual'`, matrix products on {products})")
+    check = (" The hand-derived route computes the gradients of the losses shown here, to float32 rounding: every "
+             "agent on it checks that on one batch when it is built, and refuses to train losses edited without it."
+             if any(path == "manual" for path, _ in routes) else "")
+    return f"These runs computed the losses' gradients {' and '.join(named)}.{check}"
+
