@@ -345,3 +345,54 @@ def exploring_actor(reported: dict[str, list], source: Path, at_step: int = TOTA
                        "reported runs"], rows,
                       caption=f"Per seed, the mean of the last three evaluations up to step {at_step:,}, the arm "
                       "exploring with the online actor minus the run with the target actor.")
+
+
+def peer_groups(runs: list, source: Path, step: int) -> dict[str, list]:
+    """Our TD3 (the runs shown, and the online-actor arm) and Stable-Baselines3's as they stood at ``step``,
+    from the groups beside ``runs`` in ``source``; a group with no run there left out."""
+    here = grouping.load_groups(source)[0]
+    peer = {"TD3, target actor": runs, "TD3, online actor": here.get("td3-online", []),
+            "SB3 TD3": here.get("sb3-td3", [])}
+    peer = {name: analysis.runs_at(group, step) for name, group in peer.items()}  # as they stood there
+    return {name: group for name, group in peer.items() if group}
+
+
+# the ablations the defaults rest on: the agent-config field each changes, and what it is
+ABLATIONS_PLANNED = {"behavior_actor": "which actor explores", "learning_starts": "uniform warm-up before updates",
+                     "hidden_sizes": "network size, with the learning rates",
+                     "update_dtype": "bfloat16 matrix products"}
+
+
+def ablations_compared(runs: list, source: Path, steps: tuple[int, ...]) -> list[analysis.Ablation]:
+    """Every arm beside ``runs`` against them at each of ``steps`` it reached; an arm that reached none of them
+    (still training, or a short run) at the steps all its seeds reached."""
+    compared = [a for step in steps for a in arms(runs, source, at_step=step)]
+    names = {a.name for a in compared}
+    return compared + [a for a in arms(runs, source) if a.name not in names]
+
+
+# the looks at the exploring-actor pairs, in the order they were taken: (seeds 0..n-1, the paired t the online
+# actor needed, None where no rule was set before the look); results/README.md
+EXPLORING_ACTOR_LOOKS = ((3, None), (5, round(analysis.critical_t(5), 2)), (RULE_PAIRS, RULE_T))
+
+
+def exploring_actor_looks(runs: list, source: Path, at_step: int) -> list[list[str]]:
+    """One table row per look at the ``td3-online`` pairs at ``at_step`` (seeds, n, the rule, the paired
+    difference, t, p, the decision), and seeds 5 on alone, the ten-pair rule's clean test; none without
+    the arm."""
+    online = [a for a in arms(runs, source, at_step=at_step) if a.name == "td3-online"]
+    if not online:
+        return []
+    reference, arm = online[0].scores()
+    seeds = np.array(online[0].seeds)
+    looks = [(f"0-{n - 1}", seeds < n, rule) for n, rule in EXPLORING_ACTOR_LOOKS if (seeds < n).sum() == n]
+    if (seeds >= 5).sum() > 1:
+        looks.append((f"5-{seeds.max()} alone", seeds >= 5, None))
+    rows = []
+    for label, keep, rule in looks:
+        t = analysis.paired_t(arm[keep], reference[keep])
+        decision = "none" if rule is None else "online" if t.t >= rule else "target"  # t ≥ rule > 0: positive
+        rows.append([label, str(t.n), "no rule" if rule is None else str(rule),
+                     f"{t.mean:+.1f} ± {t.std:.1f}", f"{t.t:.2f}", f"{t.p:.3f}", decision])
+    return rows
+

@@ -20,7 +20,7 @@ TOTAL_STEPS = 300_000    # the TD3 paper's budget for Hopper, the one the result
 EVAL_EVERY = 5_000       # a deterministic evaluation every this many env steps, as the TD3 paper
 EVAL_EPISODES = 10       # of this many episodes each, as the TD3 paper
 
-GOAL = 1500.0            # the handout (2.3): "final episodic return ... 1500 or higher"
+GOAL = 1500              # the handout (2.3): "final episodic return ... 1500 or higher"
 # the appendix's spread of late evaluations: how often a run's evaluations in its last SPREAD_LAST_STEPS steps
 # reach SPREAD_THRESHOLD, a trained hopper's return (the TD3 paper's runs end near 2,400-3,400)
 SPREAD_THRESHOLD = 2500.0

@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from .analysis import estimate, iqm
+from .analysis import estimate, final_returns, iqm
 from .config import AGENT_CONFIGS, differences
 from .machine import git_commit
-from .notebook import Runs, exploring_actor, shown_path
+from .notebook import ABLATIONS_PLANNED, Runs, exploring_actor, shown_path
 from .protocol import RESULTS
 from .runs import trained_so_far
 from .tables import count, hyperparameter_table, make_table, seeds_text
@@ -197,4 +197,45 @@ def route_text(runs: list) -> str:
              "agent on it checks that on one batch when it is built, and refuses to train losses edited without it."
              if any(path == "manual" for path, _ in routes) else "")
     return f"These runs computed the losses' gradients {' and '.join(named)}.{check}"
+
+
+def peer_text(compared: Any, peer: dict[str, list], step: int) -> str:
+    """The peer comparison in words: each group's IQM of the last-three score at ``step``, then each P(X > Y)."""
+    iqm = {e.name: e.scores["last three"]["IQM"].point for e in compared.estimates}
+    text = [f"At {step:,} steps, the IQM of the last-three score: "
+            + ", ".join(f"{name} {value:.1f} ({count(len(peer[name]), 'seed')})" for name, value in iqm.items())
+            + "."]
+    return " ".join(text + [probability_text(c) + "." for c in compared.comparisons])
+
+
+_ARM_NAMES = {"hidden_sizes": "the network with its learning rates", "behavior_actor": "the exploring actor",
+              "update_dtype": "the bfloat16 switch", "learning_starts": "the warm-up"}  # as a sentence names them
+
+
+def ablation_budgets_text(compared: list, steps: tuple[int, int]) -> str:
+    """At which budgets the arms are compared: every arm at the first, those extended to the second named
+    with their seeds."""
+    late = [f"{next(what for key, what in _ARM_NAMES.items() if key in a.changed)} ({seeds_text(a.seeds)})"
+            for a in compared if a.budget_steps == steps[1] and any(k in _ARM_NAMES for k in a.changed)]
+    listed = late[0] if len(late) == 1 else ", ".join(late[:-1]) + f" and {late[-1]}"
+    extended = (f"The arms extended to the goal's budget, {listed}, are compared at {steps[1]:,} steps too, "
+                f"with the same score (the last three evaluations up "
+                f"to {steps[1]:,}) against the reference runs cut there. They were extended with `--resume`, which "
+                f"reproduced their first {steps[0]:,} steps bit for bit.\n\n") if late else "\n\n"
+    return (f"Every arm is compared at {steps[0]:,} steps. {extended}"
+            "The last line of the cell says which of them have runs here.")
+
+
+def final_evaluations_text(ablation: Any) -> str:
+    """'final evaluations at step 100,000: reference 1.0 / 2.0; arm 3.0 / 4.0'."""
+    return (f"final evaluations at step {ablation.budget_steps:,}: "
+            + "; ".join(f"{side} " + " / ".join(f"{x:.1f}" for x in final_returns(group))
+                        for side, group in (("reference", ablation.reference), ("arm", ablation.arm))))
+
+
+def missing_ablations_text(compared: list) -> str:
+    """Which of the planned ablations have no runs beside the runs shown."""
+    found = {name for ablation in compared for name in ablation.changed}
+    missing = [f"{name} ({what})" for name, what in ABLATIONS_PLANNED.items() if name not in found]
+    return "ablations without runs here: " + ("; ".join(missing) if missing else "none")
 
