@@ -217,7 +217,7 @@ def ablation_budgets_text(compared: list, steps: tuple[int, int]) -> str:
     with their seeds."""
     late = [f"{next(what for key, what in _ARM_NAMES.items() if key in a.changed)} ({seeds_text(a.seeds)})"
             for a in compared if a.budget_steps == steps[1] and any(k in _ARM_NAMES for k in a.changed)]
-    listed = late[0] if len(late) == 1 else ", ".join(late[:-1]) + f" and {late[-1]}"
+    listed = "" if not late else late[0] if len(late) == 1 else ", ".join(late[:-1]) + f" and {late[-1]}"
     extended = (f"The arms extended to the goal's budget, {listed}, are compared at {steps[1]:,} steps too, "
                 f"with the same score (the last three evaluations up "
                 f"to {steps[1]:,}) against the reference runs cut there. They were extended with `--resume`, which "

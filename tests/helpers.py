@@ -1,4 +1,4 @@
-"""What several test files (and benchmarks/bench_sweep.py) share, written once: the environment patched
+"""What several test files share, written once: the environment patched
 for a block, a process group ended by its PID, the command lines of a loopback Dask cluster, two runs
 checked to be the same run, and a LaTeX document compiled with xelatex."""
 
