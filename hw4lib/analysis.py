@@ -246,20 +246,22 @@ class ResultsTable:
     summary: dict[str, Any]   # ``seed`` = "mean ± std", (mean, std) pairs, ``reached`` = "k/n"
 
 
-def results_table(runs: Sequence[Run], threshold: float = GOAL, *, last_episodes: int = 10) -> ResultsTable:
+def results_table(runs: Sequence[Run], threshold: float | None = GOAL, *, last_episodes: int = 10) -> ResultsTable:
     """One row per seed, and a row of mean and sample std over seeds (``seed`` = "mean ± std", (mean, std)
     pairs, the threshold columns over the seeds that reached it, ``reached`` = "k/n").
 
     Per seed: ``final_step``/``final_return``, the last evaluation (mean of its deterministic episodes);
     ``best_return``/``best_step``, the highest; ``training_return``, the mean of the last ``last_episodes``
     training episodes; ``steps_to_threshold``/``time_to_threshold``, the step and wall time of the first
-    evaluation at or above ``threshold`` (None: not reached); ``total_steps`` and ``wall_time`` trained."""
+    evaluation at or above ``threshold`` (None: not reached, or no ``threshold``: an env without a reference
+    return); ``total_steps`` and ``wall_time`` trained."""
     require_runs(runs)
     rows: list[dict[str, Any]] = []
     for run in runs:
         ev, returns = run.evaluations, np.asarray(run.episodes["return"], dtype=float)
         means = np.asarray(ev["mean_return"], dtype=float)
-        reached, best = np.flatnonzero(means >= threshold), int(np.argmax(means)) if len(means) else None
+        reached = np.flatnonzero(means >= threshold) if threshold is not None else np.array([], dtype=int)
+        best = int(np.argmax(means)) if len(means) else None
         total_steps, wall = trained_so_far(run)
         rows.append({"seed": run.train_config.seed, "algo": run.algo, "threshold": threshold,
                      "final_step": int(ev["step"][-1]) if len(means) else None,
@@ -288,15 +290,15 @@ class Spread:
     first_step: int | None       # the window's steps (None for the pooled row)
     last_step: int | None
     values: np.ndarray           # the evaluations' mean returns
-    threshold: float
+    threshold: float | None      # None: no reference return for the env
 
     @property
     def reached(self) -> int:
-        return int((self.values >= self.threshold).sum())
+        return 0 if self.threshold is None else int((self.values >= self.threshold).sum())
 
 
 def evaluation_spread(runs: Sequence[Run], last_steps: int = SPREAD_LAST_STEPS,
-                      threshold: float = SPREAD_THRESHOLD) -> list[Spread]:
+                      threshold: float | None = SPREAD_THRESHOLD) -> list[Spread]:
     """Per seed: the deterministic evaluations of the run's last ``last_steps`` env steps, then all seeds
     pooled (with more than one run). A final evaluation is one draw from this spread."""
     require_runs(runs)

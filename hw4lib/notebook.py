@@ -233,7 +233,7 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
         if not budget:
             print(f"No runs of {env_id} in {shown_path(results / algo)}: produce them with `make train`,\n"
                   f"or set HW4_TRAIN_STEPS. Training {DEFAULT_STEPS:,} steps per seed\n"
-                  "here instead, far too few for Hopper to learn.")
+                  + ("here instead, far too few for Hopper to learn." if env_id == ENV_ID else "here instead."))
         budget = budget or own_budget(DEFAULT_STEPS)
         every = min(_reported_grid().train_config.eval_every, max(1, budget.steps // 4))  # a few evaluations
         grid = _reported_grid(root=here, env=env_id, total_steps=budget.steps, seeds=range(budget.seeds),

@@ -31,9 +31,10 @@ from pathlib import Path
 from . import webpage
 from .bundle import write_bundle
 from .document import BUILD_LOG_TAG, FRONT_LATEX, TEMPLATES, ReportBuildError, cell_filters
-from .errors import UsageError
+from .errors import PROG, UsageError
 from .notebook import own_budget
 from .protocol import ROOT
+from .runs import load_runs
 
 NOTEBOOKS = ("01_monotonic_improvement.ipynb", "02_ddpg_hopper.ipynb", "03_td3_hopper.ipynb")
 SUBPROBLEMS = ("1a", "1b", "1c", "2.2", "2.3")
@@ -270,6 +271,34 @@ def write_html(nb, out_html: Path, show_code: bool) -> tuple[Path | None, str]:
                        f"({page.mathjax_files} files) in {page.files.name}/mathjax; opens from disk, no network")
 
 
+def check_runs_folder(runs: Path) -> None:
+    """Refuse, in one line naming what is missing and the command that makes it, a folder of runs that cannot make
+    the handout's PDF: no runs at all, runs of one algorithm only (2.2 shows DDPG, 2.3 TD3), or runs of more
+    than one env (the PDF is about one). Checked before any notebook runs, so nothing trains and nothing is
+    written."""
+    found = {algo: load_runs(runs / algo) for algo in ("ddpg", "td3")}
+    if not any(found.values()):
+        raise UsageError(f"--runs {runs}: no runs there (it needs {runs / 'td3'}/seed* and {runs / 'ddpg'}/seed*); "
+                         f"make them with `make train RUNS={runs}`")
+    for algo, other in (("ddpg", "td3"), ("td3", "ddpg")):
+        if not found[algo]:
+            like, first = found[other][0].train_config, found[other][0]  # the other algorithm's protocol
+            seeds = " ".join(str(s) for s in sorted({run.train_config.seed for run in found[other]}))
+            raise UsageError(f"--runs {runs}: {other.upper()} runs but no {algo.upper()} runs (in {runs / algo}), "
+                             f"which the PDF's {'2.2' if algo == 'ddpg' else '2.3'} shows; make them with "
+                             f"`{PROG} sweep sweeps/reported.toml --root {runs} --only {algo} --env {like.env_id} "
+                             f"--total-steps {like.total_steps} --seeds {seeds} --learning-starts "
+                             f"{first.agent_config.learning_starts} --eval-every {like.eval_every} --eval-episodes "
+                             f"{like.eval_episodes}`")
+    envs: dict[str, list[str]] = {}
+    for run in found["ddpg"] + found["td3"]:
+        envs.setdefault(run.train_config.env_id, []).append(f"{run.algo}/{run.run_dir.name}")
+    if len(envs) > 1:
+        which = "; ".join(f"{env}: {', '.join(names)}" for env, names in envs.items())
+        raise UsageError(f"--runs {runs}: runs of {len(envs)} envs ({which}); the PDF shows one env: give each "
+                         "env's runs a folder of its own")
+
+
 def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path = ROOT / "report.toml", *,
                  show_code: bool = False, execute: bool = True, notebooks_dir: Path = ROOT / "notebooks",
                  progress: bool = True, runs: str | Path | None = None) -> ReportResult:
@@ -281,13 +310,12 @@ def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path
     started = time.perf_counter()
     out_dir = Path(out_dir)
     settings = read_settings(settings_path)  # a bad report.toml stops before any work
-    require_tex_tools()
-    own_budget()  # a bad HW4_TRAIN_STEPS, or one that is all warm-up, is one line here, not a failed cell
+    budget = own_budget()  # a bad HW4_TRAIN_STEPS, or one that is all warm-up, is one line here, not a failed cell
     if runs is not None:
         runs = Path(runs).resolve()  # the kernels run in notebooks/
-        if not any((runs / algo).is_dir() for algo in ("td3", "ddpg")):
-            raise UsageError(f"--runs {runs}: no td3/ or ddpg/ folder of runs there (make them with "
-                             f"`make train RUNS={runs}`)")
+        if budget is None:  # with HW4_TRAIN_STEPS the notebooks train their own runs and read none
+            check_runs_folder(runs)
+    require_tex_tools()
     executed, log = {}, []
     for name in NOTEBOOKS:
         source, target = Path(notebooks_dir) / name, out_dir / "executed" / name

@@ -176,6 +176,8 @@ def display_table(table: ResultsTable) -> Table:
             first += f" ({s['reached']})"
         cells.append([name, cell(r, *final, sep=at, pm=pm), cell(r, *best, sep=at, pm=pm),
                       cell(r, ("training_return", one), sep=comma, pm=pm), first, cell(r, *trained, sep=comma, pm=pm)])
+        if s["threshold"] is None:  # no reference return for this env: no column
+            del cells[-1][4]
     same = ", ".join(x for x in (f"{seeds[0]['total_steps']:,} steps" if same_total else "",
                                  f"last evaluation at {seeds[0]['final_step']:,}" if same_final else "") if x)
     threshold = s["threshold"]
@@ -183,8 +185,9 @@ def display_table(table: ResultsTable) -> Table:
                + "Best: the highest evaluation; train return: with exploration noise; k: 1,000 steps; last two "
                "rows: mean and std.")
     header = ["seed", "final eval return" if same_final else "final eval return, at step",
-              "best eval return, at step", "train return (last 10)", f"first eval ≥ {threshold:g}: step, time",
-              "wall time" if same_total else "trained: steps, wall time"]
+              "best eval return, at step", "train return (last 10)"]
+    header += [] if threshold is None else [f"first eval ≥ {threshold:g}: step, time"]
+    header += ["wall time" if same_total else "trained: steps, wall time"]
     return make_table(header, cells, caption=caption)
 
 
@@ -318,17 +321,18 @@ def ablation_table(ablation: Ablation) -> Table:
 def spread_table(rows: Sequence[Spread], eval_episodes: int, last_steps: int) -> Table:
     """``analysis.evaluation_spread``: count, mean, std, min, max and how many reached the threshold."""
     threshold = rows[0].threshold
-    header = ["seed", "steps", "evaluations", "mean", "std", "min", "max", f"≥ {threshold:g}"]
+    header = ["seed", "steps", "evaluations", "mean", "std", "min", "max"]
+    header += [] if threshold is None else [f"≥ {threshold:g}"]  # None: no reference return for this env
     cells = []
     for r in rows:
         name = "all seeds" if r.seed is None else str(r.seed)
         steps = "" if r.seed is None else f"{r.first_step:,}–{r.last_step:,}"
         if r.values.size == 0:
-            cells.append([name, steps, "0", "–", "–", "–", "–", "–"])
+            cells.append([name, steps, "0", "–", "–", "–", "–", "–"][:len(header)])
             continue
         std = r.values.std(ddof=1) if r.values.size > 1 else 0.0
         cells.append([name, steps, str(r.values.size), f"{r.values.mean():.1f}", f"{std:.1f}",
-                      f"{r.values.min():.1f}", f"{r.values.max():.1f}", f"{r.reached}/{r.values.size}"])
+                      f"{r.values.min():.1f}", f"{r.values.max():.1f}", f"{r.reached}/{r.values.size}"][:len(header)])
     caption = (f"Deterministic evaluations ({eval_episodes} episodes each) in the last {last_steps:,} env steps "
                "of each run; std over those evaluations.")
     return make_table(header, cells, caption=caption)

@@ -83,6 +83,8 @@ def check_pdf(text: str, root: Path, key: str) -> None:
     if env != "Hopper-v5":  # the TD3 paper's points and the handout's 1,500 mark are Hopper's
         for hopper in ("Hopper", "black diamonds", "2410", "end at or above", "1500 (the handout"):
             assert hopper not in answers, hopper
+        for hopper in ("≥ 1500", "≥ 2500", "far too few for Hopper"):  # nor in the appendix's tables and notes
+            assert hopper not in text, hopper
     else:  # Hopper, but not the paper's protocol (every 5,000 steps, 10 episodes): no paper points either
         assert "black diamonds" not in answers and "2410" not in answers
 
