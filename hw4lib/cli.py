@@ -21,6 +21,7 @@ import numpy as np
 from . import analysis, envs, grouping, plotting, protocol, render, rollout, runs, sweep, tables, training
 from . import bundle, report  # build tooling: not in the single-file .py, where no `report` verb reaches them
 from .config import AGENT_CONFIGS, DEVICES, DDPGConfig, TD3Config, TrainConfig, field_help
+from .curves import TENSORBOARD
 from .errors import PROG, STANDALONE, UsageError, UserFacingError
 
 EXIT_USAGE = 2
@@ -80,7 +81,7 @@ class _Parser(argparse.ArgumentParser):
 
 # ---- the options several commands share, each defined once ---------------------------------------
 def _add_tensorboard_flag(parser: argparse._ActionsContainer) -> None:
-    parser.add_argument("--tensorboard", choices=["auto", "on", "off"], default="auto",
+    parser.add_argument("--tensorboard", choices=list(TENSORBOARD), default="auto",
                         help="write the training curves as TensorBoard event files into each run folder's events/ "
                              "(tensorboard --logdir runs shows them live): auto, where the tensorboard package is "
                              "installed; on, refused without it; off (default: auto)")

@@ -28,16 +28,17 @@ from . import analysis, grouping, render, sweep, training
 from .analysis import RULE_PAIRS, RULE_T
 from .config import AGENT_CONFIGS
 from .envs import is_mujoco
-from .errors import UsageError
+from .errors import PROG, UsageError
 from .grids import with_settings
 from .protocol import ENV_ID, REPORTED, RESULTS, ROOT, TOTAL_STEPS, VALUE_BIAS_MARGIN
 from .rollout import value_bias
 from .runs import RunFolder, load_run, load_runs
 from .tables import count, make_table, seeds_text, value_bias_table
 
-DEFAULT_STEPS = 20_000  # what a notebook trains when there are no runs: far too few for Hopper to learn
 
+DEFAULT_STEPS = 20_000  # what a notebook trains when there are no runs: too few to learn a MuJoCo env
 WARMUP_SHARE = 5  # an own budget warms up for at most a fifth of its steps (own_budget), so it always updates
+
 
 class Listing(str):
     """Python source for a notebook: a fenced code block in Jupyter, in the PDF a listing in the report's
@@ -54,9 +55,11 @@ class Listing(str):
     def _repr_pretty_(self, printer: Any, cycle: bool) -> None:
         printer.text(str(self))
 
+
 def source_listing(*functions: Any) -> Listing:
     """The source of ``functions`` (methods included), dedented, one blank line between them."""
     return Listing("\n\n".join(textwrap.dedent(inspect.getsource(f)).rstrip() for f in functions))
+
 
 def shown_path(path: str | Path, root: str | Path | None = None) -> str:
     """``path`` as a reader should see it: relative to the project checkout (``root``) when it lies inside
@@ -65,6 +68,7 @@ def shown_path(path: str | Path, root: str | Path | None = None) -> str:
         return Path(path).resolve().relative_to(Path(root or ROOT).resolve()).as_posix() or "."
     except ValueError:
         return str(path)
+
 
 @dataclass(frozen=True)
 class Setup:
@@ -77,6 +81,7 @@ class Setup:
     def seconds(self) -> float:
         """Since setup: the notebook's execution time, for the build log."""
         return time.perf_counter() - self.started
+
 
 def runs_env() -> str | None:
     """The env of the runs the sections would load (``HW4_RESULTS``, default ``results/``), read from their
@@ -91,6 +96,7 @@ def runs_env() -> str | None:
             with contextlib.suppress(UsageError):  # not a run folder: not a run to show
                 envs.add(RunFolder(path).train_config().env_id)
     return ENV_ID if ENV_ID in envs else envs.pop() if len(envs) == 1 else None
+
 
 def setup() -> Setup:
     """The env (``HW4_ENV``; unset: the env of the runs to show, ``runs_env``) and, for a MuJoCo env, the
@@ -109,6 +115,7 @@ def setup() -> Setup:
         print(f"{env_id} is not a MuJoCo env: no video")
     return Setup(env_id, env_id == ENV_ID, mujoco, backend, started)
 
+
 def _box(space: Any) -> str:
     """'11 real values, unbounded' or '3 values, each in [-1, 1]': a Box space in words, never its repr."""
     low, high = np.asarray(space.low, dtype=float).ravel(), np.asarray(space.high, dtype=float).ravel()
@@ -118,6 +125,7 @@ def _box(space: Any) -> str:
     if np.all(low == low[0]) and np.all(high == high[0]):
         return f"{n}, each in [{low[0]:g}, {high[0]:g}]"
     return f"{n}, bounded coordinate by coordinate: " + ", ".join(f"[{a + 0:g}, {b + 0:g}]" for a, b in zip(low, high))
+
 
 def environment_text(env_id: str) -> str:
     """Section 2.1 for the env the runs are of: its heading, what it is (from its spec; Hopper's own words
@@ -145,6 +153,7 @@ def environment_text(env_id: str) -> str:
             f"next observation with `terminated = False`, so the target still bootstraps, "
             f"$y = r + \\gamma Q(s', a'; \\phi_{{\\text{{tar}}}})$.")
 
+
 def describe_env(env_id: str) -> None:
     """The spaces and the time limit in words and, for Hopper, the reward and the healthy ranges."""
     env = gym.make(env_id)
@@ -161,12 +170,14 @@ def describe_env(env_id: str) -> None:
               tuple(map(float, hopper._healthy_state_range)))
     env.close()
 
+
 @dataclass(frozen=True)
 class OwnBudget:
     """What the notebooks train when ``HW4_TRAIN_STEPS`` is set (``own_budget``)."""
     steps: int            # HW4_TRAIN_STEPS
     seeds: int            # HW4_TRAIN_SEEDS, default 1
     learning_starts: int  # HW4_LEARNING_STARTS, default the reported warm-up or a fifth of the budget
+
 
 def _env_int(name: str, low: int) -> int | None:
 
@@ -180,6 +191,7 @@ def _env_int(name: str, low: int) -> int | None:
     if value is None or value < low:
         raise UsageError(f"{name}={text!r}: expected an integer >= {low}")
     return value
+
 
 def own_budget(default_steps: int | None = None) -> OwnBudget | None:
     """The notebooks' budget switch, checked before anything trains (``report`` asks it first, so a bad one
@@ -200,9 +212,11 @@ def own_budget(default_steps: int | None = None) -> OwnBudget | None:
                          f"HW4_LEARNING_STARTS")
     return OwnBudget(steps, seeds, warmup)
 
+
 def _reported_grid(**settings: Any):
     """``sweeps/reported.toml``, with ``settings`` replaced (``grids.with_settings``)."""
     return with_settings(REPORTED, **settings)
+
 
 @dataclass
 class Runs:
@@ -211,8 +225,38 @@ class Runs:
     others: list         # the other algorithm's runs in the same folder (for the comparisons)
     trained_here: bool = False
 
+
 def results_folder() -> Path:
     return Path(os.environ.get("HW4_RESULTS", "").strip() or RESULTS).resolve()
+
+
+def check_runs_folder(runs: Path) -> None:
+    """Refuse, in one line naming what is missing and the command that makes it, a folder of runs that cannot make
+    the handout's PDF: no runs at all, runs of one algorithm only (2.2 shows DDPG, 2.3 TD3), or runs of more
+    than one env (the PDF is about one). Checked before any notebook runs, so nothing trains and nothing is
+    written."""
+    found = {algo: load_runs(runs / algo) for algo in ("ddpg", "td3")}  # the folders load_or_train reads
+    if not any(found.values()):
+        raise UsageError(f"--runs {runs}: no runs there (it needs {runs / 'td3'}/seed* and {runs / 'ddpg'}/seed*); "
+                         f"make them with `make train RUNS={runs}`")
+    for algo, other in (("ddpg", "td3"), ("td3", "ddpg")):
+        if not found[algo]:
+            like, first = found[other][0].train_config, found[other][0]  # the other algorithm's protocol
+            seeds = " ".join(str(s) for s in sorted({run.train_config.seed for run in found[other]}))
+            raise UsageError(f"--runs {runs}: {other.upper()} runs but no {algo.upper()} runs (in {runs / algo}), "
+                             f"which the PDF's {'2.2' if algo == 'ddpg' else '2.3'} shows; make them with "
+                             f"`{PROG} sweep sweeps/reported.toml --root {runs} --only {algo} --env {like.env_id} "
+                             f"--total-steps {like.total_steps} --seeds {seeds} --learning-starts "
+                             f"{first.agent_config.learning_starts} --eval-every {like.eval_every} --eval-episodes "
+                             f"{like.eval_episodes}`")
+    envs: dict[str, list[str]] = {}
+    for run in found["ddpg"] + found["td3"]:
+        envs.setdefault(run.train_config.env_id, []).append(f"{run.algo}/{run.run_dir.name}")
+    if len(envs) > 1:
+        which = "; ".join(f"{env}: {', '.join(names)}" for env, names in envs.items())
+        raise UsageError(f"--runs {runs}: runs of {len(envs)} envs ({which}); the PDF shows one env: give each "
+                         "env's runs a folder of its own")
+
 
 def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     """The runs of ``algo`` on ``env_id`` from ``HW4_RESULTS`` (default ``results/``); with none, or with
@@ -257,6 +301,7 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
         print(f"{other.upper()} runs for the comparisons: {len(others)} in {shown_path(source / other)}")
     return Runs(runs, source, others, trained_here=source == here)
 
+
 def collapse(runs: list, table: analysis.ResultsTable) -> None:
     """The critics' bias per seed, and which seeds ended below half of their best evaluation."""
     from IPython.display import display
@@ -275,6 +320,7 @@ def collapse(runs: list, table: analysis.ResultsTable) -> None:
         print(f"  seed {seed}: best {row['best_return']:.1f} at step {row['best_step']:,}, "
               f"final {row['final_return']:.1f}")
 
+
 def arms(runs: list, source: Path, at_step: int | None = None) -> list:
     """Every arm that the grids kept under ``source`` pair with the folder of ``runs`` (``grids.pairings``),
     against those runs seed by seed (``analysis.ablation``); none for runs trained here."""
@@ -286,6 +332,7 @@ def arms(runs: list, source: Path, at_step: int | None = None) -> list:
             if (ablation := analysis.ablation(arm, groups[arm], runs, at_step, name)) is not None:
                 found.append(ablation)
     return found
+
 
 def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:
     """The video of the seed with the best final evaluation, from its first evaluation start state (so the
@@ -316,6 +363,7 @@ def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:
                      f"{result['length']} steps."))
     display(render.video_display(result))
     return result
+
 
 def exploring_actor(reported: dict[str, list], source: Path, at_step: int = TOTAL_STEPS):
     """The pre-registered rule for each algorithm's exploring actor, as a table: the arm that explores with
@@ -357,12 +405,6 @@ def peer_groups(runs: list, source: Path, step: int) -> dict[str, list]:
     return {name: group for name, group in peer.items() if group}
 
 
-# the ablations the defaults rest on: the agent-config field each changes, and what it is
-ABLATIONS_PLANNED = {"behavior_actor": "which actor explores", "learning_starts": "uniform warm-up before updates",
-                     "hidden_sizes": "network size, with the learning rates",
-                     "update_dtype": "bfloat16 matrix products"}
-
-
 def ablations_compared(runs: list, source: Path, steps: tuple[int, ...]) -> list[analysis.Ablation]:
     """Every arm beside ``runs`` against them at each of ``steps`` it reached; an arm that reached none of them
     (still training, or a short run) at the steps all its seeds reached."""
@@ -371,9 +413,9 @@ def ablations_compared(runs: list, source: Path, steps: tuple[int, ...]) -> list
     return compared + [a for a in arms(runs, source) if a.name not in names]
 
 
-# the looks at the exploring-actor pairs, in the order they were taken: (seeds 0..n-1, the paired t the online
-# actor needed, None where no rule was set before the look); results/README.md
-EXPLORING_ACTOR_LOOKS = ((3, None), (5, round(analysis.critical_t(5), 2)), (RULE_PAIRS, RULE_T))
+# the looks at the exploring-actor pairs, in the order they were taken: (seeds 0..n-1, whether a rule was set
+# before the look: then the online actor needed the two-sided 95% critical t of n pairs); results/README.md
+EXPLORING_ACTOR_LOOKS = ((3, False), (5, True), (RULE_PAIRS, True))
 
 
 def exploring_actor_looks(runs: list, source: Path, at_step: int) -> list[list[str]]:
@@ -385,7 +427,8 @@ def exploring_actor_looks(runs: list, source: Path, at_step: int) -> list[list[s
         return []
     reference, arm = online[0].scores()
     seeds = np.array(online[0].seeds)
-    looks = [(f"0-{n - 1}", seeds < n, rule) for n, rule in EXPLORING_ACTOR_LOOKS if (seeds < n).sum() == n]
+    looks = [(f"0-{n - 1}", seeds < n, round(analysis.critical_t(n), 2) if ruled else None)  # as registered
+             for n, ruled in EXPLORING_ACTOR_LOOKS if (seeds < n).sum() == n]
     if (seeds >= 5).sum() > 1:
         looks.append((f"5-{seeds.max()} alone", seeds >= 5, None))
     rows = []

@@ -15,7 +15,7 @@ holds plain tuples and dicts only, which ``torch.load(weights_only=True)`` reads
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 
@@ -77,7 +77,7 @@ class LoopState:
         return self.step == 0 or (bool(self.episodes) and self.episodes[-1].step == self.step)
 
     def to_dict(self) -> dict[str, Any]:
-        return {**asdict(self), "episodes": [tuple(r) for r in self.episodes],
+        return {**vars(self), "episodes": [tuple(r) for r in self.episodes],
                 "evaluations": [tuple(r) for r in self.evaluations]}
 
     @classmethod

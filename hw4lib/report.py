@@ -31,10 +31,9 @@ from pathlib import Path
 from . import webpage
 from .bundle import write_bundle
 from .document import BUILD_LOG_TAG, FRONT_LATEX, TEMPLATES, ReportBuildError, cell_filters
-from .errors import PROG, UsageError
-from .notebook import own_budget
+from .errors import UsageError
+from .notebook import check_runs_folder, own_budget
 from .protocol import ROOT
-from .runs import load_runs
 
 NOTEBOOKS = ("01_monotonic_improvement.ipynb", "02_ddpg_hopper.ipynb", "03_td3_hopper.ipynb")
 SUBPROBLEMS = ("1a", "1b", "1c", "2.2", "2.3")
@@ -269,34 +268,6 @@ def write_html(nb, out_html: Path, show_code: bool) -> tuple[Path | None, str]:
     page = webpage.write_webpage(nb, out_html, show_code=show_code)
     return page.html, (f"{out_html.name}: {len(page.videos)} video(s) in {page.files.name}/videos, MathJax "
                        f"({page.mathjax_files} files) in {page.files.name}/mathjax; opens from disk, no network")
-
-
-def check_runs_folder(runs: Path) -> None:
-    """Refuse, in one line naming what is missing and the command that makes it, a folder of runs that cannot make
-    the handout's PDF: no runs at all, runs of one algorithm only (2.2 shows DDPG, 2.3 TD3), or runs of more
-    than one env (the PDF is about one). Checked before any notebook runs, so nothing trains and nothing is
-    written."""
-    found = {algo: load_runs(runs / algo) for algo in ("ddpg", "td3")}
-    if not any(found.values()):
-        raise UsageError(f"--runs {runs}: no runs there (it needs {runs / 'td3'}/seed* and {runs / 'ddpg'}/seed*); "
-                         f"make them with `make train RUNS={runs}`")
-    for algo, other in (("ddpg", "td3"), ("td3", "ddpg")):
-        if not found[algo]:
-            like, first = found[other][0].train_config, found[other][0]  # the other algorithm's protocol
-            seeds = " ".join(str(s) for s in sorted({run.train_config.seed for run in found[other]}))
-            raise UsageError(f"--runs {runs}: {other.upper()} runs but no {algo.upper()} runs (in {runs / algo}), "
-                             f"which the PDF's {'2.2' if algo == 'ddpg' else '2.3'} shows; make them with "
-                             f"`{PROG} sweep sweeps/reported.toml --root {runs} --only {algo} --env {like.env_id} "
-                             f"--total-steps {like.total_steps} --seeds {seeds} --learning-starts "
-                             f"{first.agent_config.learning_starts} --eval-every {like.eval_every} --eval-episodes "
-                             f"{like.eval_episodes}`")
-    envs: dict[str, list[str]] = {}
-    for run in found["ddpg"] + found["td3"]:
-        envs.setdefault(run.train_config.env_id, []).append(f"{run.algo}/{run.run_dir.name}")
-    if len(envs) > 1:
-        which = "; ".join(f"{env}: {', '.join(names)}" for env, names in envs.items())
-        raise UsageError(f"--runs {runs}: runs of {len(envs)} envs ({which}); the PDF shows one env: give each "
-                         "env's runs a folder of its own")
 
 
 def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path = ROOT / "report.toml", *,

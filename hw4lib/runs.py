@@ -116,7 +116,8 @@ def load_agent(run_dir: str | Path) -> DDPG:
     ``agent.q_values(obs, action)`` one estimate per online critic.
     """
     folder = RunFolder(run_dir)
-    agent = make_agent(folder.spec(), folder.agent_config(), folder.train_config().seed)
+    data = folder.config_json()  # read once: the spec, the agent's config and the seed
+    agent = make_agent(_spec(data), _agent_config(data), _train_config(data).seed)
     if folder.has_final():
         try:
             weights = _load_trusted(folder.path / FINAL)
@@ -167,6 +168,10 @@ def _agent_config(data: dict[str, Any]) -> DDPGConfig:
 def _train_config(data: dict[str, Any]) -> TrainConfig:
     # runs from before flush_denormals existed trained without flushing
     return from_dict(TrainConfig, {"flush_denormals": False, **data["train"]})
+
+
+def _spec(data: dict[str, Any]) -> EnvSpec:
+    return EnvSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["env"].items()})
 
 
 def _load_trusted(path: Path) -> dict[str, Any]:
@@ -314,8 +319,7 @@ class RunFolder:
         return _train_config(self.config_json())
 
     def spec(self) -> EnvSpec:
-        env = self.config_json()["env"]
-        return EnvSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in env.items()})
+        return _spec(self.config_json())
 
     def section(self, name: str) -> dict[str, Any] | None:
         """A top-level section of config.json that ``write_config`` took as ``extra`` (None if absent)."""

@@ -15,10 +15,11 @@ import numpy as np
 from .analysis import estimate, final_returns, iqm
 from .config import AGENT_CONFIGS, differences
 from .machine import git_commit
-from .notebook import ABLATIONS_PLANNED, Runs, exploring_actor, shown_path
+from .notebook import Runs, exploring_actor, shown_path
 from .protocol import RESULTS
 from .runs import trained_so_far
-from .tables import count, hyperparameter_table, make_table, seeds_text
+from .tables import count, hyperparameter_table, listing, make_table, seeds_text
+
 
 def run_listing(runs: list):
     """The run folders as a table: seed, status, steps trained, episodes and evaluations."""
@@ -31,9 +32,11 @@ def run_listing(runs: list):
                       f"{'is' if len(running) == 1 else 'are'} not complete: the "
                       "figures and tables show them as far as they got.")
 
+
 def _steps(values: list[int]) -> str:
     values = sorted(set(values))
     return f"{values[0]:,}" if len(values) == 1 else f"{values[0]:,} to {values[-1]:,}"
+
 
 def what_was_run(runs: list, name: str) -> str:
     """How many seeds, how many steps, from which folder; how long the warm-up was; which budgets."""
@@ -42,6 +45,7 @@ def what_was_run(runs: list, name: str) -> str:
             f"{_steps([trained_so_far(run).steps for run in runs])} env steps on {runs[0].train_config.env_id}, "
             f"the first {_steps(warmups)} of them uniform-random warm-up, from "
             f"`{shown_path(Path(runs[0].run_dir).parent)}`, with the config below. {budgets_text(runs)}")
+
 
 def budgets_text(runs: list) -> str:
     """Each run's budget as its folder records it: the budget it started with and every extension
@@ -68,6 +72,7 @@ def budgets_text(runs: list) -> str:
                          f"which replays the first {history[0]:,} bit for bit).")
     return " ".join(parts)
 
+
 def whose_runs(found: Runs) -> str:
     """Whose runs the Hopper sections show: the committed reference runs, or runs trained on given dates and
     machines by this checkout (their metadata.json: start time, CPU, commit)."""
@@ -90,6 +95,7 @@ def whose_runs(found: Runs) -> str:
     return (f"The runs shown are not the committed reference runs: {count(len(runs), 'run')} trained {how}, "
             f"started {when} on {where} by {by}.")
 
+
 def evaluation_text(runs: list) -> str:
     """How the runs were evaluated, from their configs."""
     every = _steps([run.train_config.eval_every for run in runs])
@@ -98,6 +104,7 @@ def evaluation_text(runs: list) -> str:
             f"$\\mu(s; \\theta)$, without noise, for {episodes} episodes on a separate env; an evaluation return is "
             f"their mean. A run's *final eval* is its last evaluation, its *last three* the mean of its last three "
             f"(one evaluation is a noisy draw: a trained policy fails on some episodes and not on others).")
+
 
 def too_short(runs: list, name: str) -> str | None:
     """Why the numbers of ``runs`` say nothing about ``name``, or None: a run that never updated (it did not
@@ -116,6 +123,7 @@ def too_short(runs: list, name: str) -> str | None:
                 f"evaluations after the warm-up: too short to tell anything about {name}; the numbers below are "
                 f"not read.")
     return None
+
 
 def deviations_text(runs: list, source: Path) -> str:
     """The two switches where the runs may deviate from the handout, with the values these runs used and the
@@ -138,6 +146,7 @@ def deviations_text(runs: list, source: Path) -> str:
             f"explore with {actor}; "
             f"`{AGENT_CONFIGS[algo].__name__}`'s default is `'{default}'` ({rule}).")
 
+
 def hyperparameters(runs: list, meanings: bool = True):
     """The first run's config with the handout's symbols (``tables.hyperparameter_table``), with a note
     when the runs do not share one config."""
@@ -149,6 +158,7 @@ def hyperparameters(runs: list, meanings: bool = True):
         print(f"the {len(runs)} runs differ in {', '.join(differ)}; the table shows {first.run_dir.name}'s")
     return hyperparameter_table(first, meanings=meanings)
 
+
 def spread(values: np.ndarray) -> str:
     """mean ± sample std over seeds, with the interval of the mean (``analysis.estimate``: the 95% CI with
     five seeds or more, the range with fewer)"""
@@ -157,9 +167,11 @@ def spread(values: np.ndarray) -> str:
     e = estimate(values, np.mean)
     return f"{e.point:.1f} ± {values.std(ddof=1):.1f} ({e.kind} of the mean [{e.low:.1f}, {e.high:.1f}])"
 
+
 def bracket(e: Any, digits: int = 1) -> str:
     """' [95% CI 1306.7, 2770.3]' or ' [range ...]' of an ``analysis.Estimate``; '' when it has no interval."""
     return f" [{e.kind} {e.low:.{digits}f}, {e.high:.{digits}f}]" if e.kind else ""
+
 
 def probability_text(comparison: Any, score: str = "last three") -> str:
     """'P(A > B) = 0.56 [95% CI 0.28, 0.82]', and what it says: which side its interval puts ahead, or that
@@ -173,6 +185,7 @@ def probability_text(comparison: Any, score: str = "last three") -> str:
                else f"the interval lies below 0.5, so {behind} is ahead" if p.high < 0.5
                else "the interval holds 0.5, so these runs do not tell the two apart")
     return f"{said}{bracket(p, digits=2)}: {reading}"
+
 
 def interval_text(values: np.ndarray, statistic_name: str = "IQM") -> str:
     """'IQM 2012.6 [95% CI 1306.7, 2770.3] over 10 seeds' (the range under five seeds)."""
@@ -208,17 +221,20 @@ def peer_text(compared: Any, peer: dict[str, list], step: int) -> str:
     return " ".join(text + [probability_text(c) + "." for c in compared.comparisons])
 
 
-_ARM_NAMES = {"hidden_sizes": "the network with its learning rates", "behavior_actor": "the exploring actor",
-              "update_dtype": "the bfloat16 switch", "learning_starts": "the warm-up"}  # as a sentence names them
+# the ablations the defaults rest on: the agent-config field each changes, what it is, and how a sentence names it
+PLANNED_ABLATIONS = {"behavior_actor": ("which actor explores", "the exploring actor"),
+                     "learning_starts": ("uniform warm-up before updates", "the warm-up"),
+                     "hidden_sizes": ("network size, with the learning rates", "the network with its learning rates"),
+                     "update_dtype": ("bfloat16 matrix products", "the bfloat16 switch")}
 
 
 def ablation_budgets_text(compared: list, steps: tuple[int, int]) -> str:
     """At which budgets the arms are compared: every arm at the first, those extended to the second named
     with their seeds."""
-    late = [f"{next(what for key, what in _ARM_NAMES.items() if key in a.changed)} ({seeds_text(a.seeds)})"
-            for a in compared if a.budget_steps == steps[1] and any(k in _ARM_NAMES for k in a.changed)]
-    listed = "" if not late else late[0] if len(late) == 1 else ", ".join(late[:-1]) + f" and {late[-1]}"
-    extended = (f"The arms extended to the goal's budget, {listed}, are compared at {steps[1]:,} steps too, "
+    late = [f"{next(named for key, (_, named) in PLANNED_ABLATIONS.items() if key in a.changed)} "
+            f"({seeds_text(a.seeds)})" for a in compared
+            if a.budget_steps == steps[1] and any(k in PLANNED_ABLATIONS for k in a.changed)]
+    extended = (f"The arms extended to the goal's budget, {listing(late)}, are compared at {steps[1]:,} steps too, "
                 f"with the same score (the last three evaluations up "
                 f"to {steps[1]:,}) against the reference runs cut there. They were extended with `--resume`, which "
                 f"reproduced their first {steps[0]:,} steps bit for bit.\n\n") if late else "\n\n"
@@ -236,6 +252,6 @@ def final_evaluations_text(ablation: Any) -> str:
 def missing_ablations_text(compared: list) -> str:
     """Which of the planned ablations have no runs beside the runs shown."""
     found = {name for ablation in compared for name in ablation.changed}
-    missing = [f"{name} ({what})" for name, what in ABLATIONS_PLANNED.items() if name not in found]
+    missing = [f"{name} ({what})" for name, (what, _) in PLANNED_ABLATIONS.items() if name not in found]
     return "ablations without runs here: " + ("; ".join(missing) if missing else "none")
 

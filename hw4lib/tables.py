@@ -373,4 +373,9 @@ def seeds_text(seeds: list[int]) -> str:
         return f"seed {seeds[0]}"
     if seeds == list(range(seeds[0], seeds[-1] + 1)):
         return f"seeds {seeds[0]}-{seeds[-1]}"
-    return "seeds " + ", ".join(map(str, seeds[:-1])) + f" and {seeds[-1]}"
+    return "seeds " + listing([str(seed) for seed in seeds])
+
+
+def listing(items: Sequence[str]) -> str:
+    """'a', 'a and b', 'a, b and c'."""
+    return " and ".join(items) if len(items) < 3 else ", ".join(items[:-1]) + f" and {items[-1]}"

@@ -223,7 +223,7 @@ def _continue(folder: RunFolder, total_steps: int | None, flush_denormals: bool 
     checkpoint = folder.load_checkpoint()
     if checkpoint is None and folder.has_final():  # committed results keep no checkpoint
         raise RunFolderError(f"{folder} is finished and holds no checkpoint to continue from "
-                                  f"(checkpoints are not committed), so it cannot be extended")
+                             f"(checkpoints are not committed), so it cannot be extended")
     finished = checkpoint is not None and checkpoint.state.step >= cfg.total_steps
     if checkpoint is not None and checkpoint.state.step < new.total_steps and not checkpoint.state.at_episode_end():
         # a finished run's last checkpoint sits mid-episode (at its old total_steps); the one before it is at
@@ -247,8 +247,8 @@ def _check_device(folder: RunFolder, device: torch.device) -> None:
     started_on = folder.started_on()
     if (started_on == "cpu") != (device.type == "cpu"):
         raise RunFolderError(f"{folder} started on {started_on} and would continue on "
-                                  f"{device_record(device)}; a run resumes only on the device type it started "
-                                  f"on (--device {'cpu' if started_on == 'cpu' else 'cuda'})")
+                             f"{device_record(device)}; a run resumes only on the device type it started "
+                             f"on (--device {'cpu' if started_on == 'cpu' else 'cuda'})")
 
 
 # ---- the loop --------------------------------------------------------------------

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from hw4lib import protocol, report
+from hw4lib import notebook, protocol
 from hw4lib.cli import main
 
 ENV = "MountainCarContinuous-v0"
@@ -51,7 +51,7 @@ def test_a_folder_with_one_algorithm_is_refused_before_anything_trains(td3_runs,
     # the command it names makes the missing runs, and the folder then passes the check
     monkeypatch.chdir(protocol.ROOT)
     assert main([*command.split(), "--workers", "1", "--no-progress"]) == 0
-    report.check_runs_folder(td3_runs.resolve())
+    notebook.check_runs_folder(td3_runs.resolve())
 
 
 def test_a_folder_of_two_envs_is_refused(td3_runs, tmp_path, capsys):
