@@ -246,9 +246,15 @@ class ResultsTable:
     summary: dict[str, Any]   # ``seed`` = "mean ± std", (mean, std) pairs, ``reached`` = "k/n"
 
 
-def results_table(runs: Sequence[Run], threshold: float | None = GOAL, *, last_episodes: int = 10) -> ResultsTable:
-    """One row per seed, and a row of mean and sample std over seeds (``seed`` = "mean ± std", (mean, std)
+def results_table(runs: Sequence[Run], threshold: float | None = GOAL, *, step: int | None = None,
+                  last_episodes: int = 10) -> ResultsTable:
+    """One row per run, and a row of mean and sample std over them (``seed`` = "mean ± std", (mean, std)
     pairs, the threshold columns over the seeds that reached it, ``reached`` = "k/n").
+
+    ``step``: every run that reached it as it stood there (``up_to``), every other one at its end with
+    ``short`` True, in its row but left out of the mean and std (which then compare one step, as the
+    interval estimates do). Each row keeps its run's ``budget`` (``total_steps`` of its config) and
+    ``status`` (complete, running or stopped: ``Run.status``).
 
     Per seed: ``final_step``/``final_return``, the last evaluation (mean of its deterministic episodes);
     ``best_return``/``best_step``, the highest; ``training_return``, the mean of the last ``last_episodes``
@@ -258,6 +264,8 @@ def results_table(runs: Sequence[Run], threshold: float | None = GOAL, *, last_e
     require_runs(runs)
     rows: list[dict[str, Any]] = []
     for run in runs:
+        short = step is not None and trained_so_far(run).steps < step
+        run = up_to(run, step) if step is not None and not short else run
         ev, returns = run.evaluations, np.asarray(run.episodes["return"], dtype=float)
         means = np.asarray(ev["mean_return"], dtype=float)
         reached = np.flatnonzero(means >= threshold) if threshold is not None else np.array([], dtype=int)
@@ -272,12 +280,15 @@ def results_table(runs: Sequence[Run], threshold: float | None = GOAL, *, last_e
                      "reached": bool(len(reached)),
                      "steps_to_threshold": int(ev["step"][reached[0]]) if len(reached) else None,
                      "time_to_threshold": float(ev["wall_time"][reached[0]]) if len(reached) else None,
-                     "total_steps": total_steps, "wall_time": wall, "status": run.metadata.get("status", "unknown")})
+                     "total_steps": total_steps, "wall_time": wall, "budget": run.train_config.total_steps,
+                     "status": run.status, "short": short})
+    counted = [r for r in rows if not r["short"]]
     summary: dict[str, Any] = {"seed": "mean ± std", "algo": rows[0]["algo"], "threshold": threshold,
-                               "reached": f"{sum(r['reached'] for r in rows)}/{len(rows)}", "status": ""}
+                               "reached": f"{sum(r['reached'] for r in counted)}/{len(counted)}", "status": "",
+                               "step": step, "short": len(rows) - len(counted)}
     for key in ("final_step", "final_return", "best_return", "best_step", "training_return", "steps_to_threshold",
                 "time_to_threshold", "total_steps", "wall_time"):
-        values = np.array([r[key] for r in rows if r[key] is not None], dtype=float)
+        values = np.array([r[key] for r in counted if r[key] is not None], dtype=float)
         summary[key] = _mean_std(values) if len(values) else None
     return ResultsTable(rows, summary)
 
@@ -400,6 +411,8 @@ class GroupEstimates:
     last_steps: tuple[int, ...]                   # the distinct steps of the runs' last evaluations
     n: int
     scores: dict[str, dict[str, Estimate]]        # SCORE_NAMES -> {"IQM", "mean"} -> estimate
+    step: int | None = None                       # where they compare (None: each run at its end)
+    left_out: tuple[tuple[int, int], ...] = ()    # (seed, steps trained) of each run short of ``step``
 
 
 def _last_steps(runs: Sequence[Run]) -> tuple[int, ...]:
@@ -413,9 +426,11 @@ def interval_estimates(groups: Mapping[str, Sequence[Run]], step: int | None = N
     for name, runs in groups.items():
         cut = runs_at(runs, step)
         scores = run_scores(cut)
+        short = tuple((run.train_config.seed, trained_so_far(run).steps) for run in runs
+                      if step is not None and trained_so_far(run).steps < step)
         found.append(GroupEstimates(name, _last_steps(cut), len(scores[0]), {
             score: {label: estimate(values, stat) for label, stat in (("IQM", iqm), ("mean", np.mean))}
-            for score, values in zip(SCORE_NAMES, scores)}))
+            for score, values in zip(SCORE_NAMES, scores)}, step, short))
     return found
 
 
@@ -488,8 +503,9 @@ def summary(groups: Mapping[str, Sequence[Run]], pairs: Sequence[tuple[str, str]
     pair_names = {arm for arm, _ in paired}  # an arm with no seed to compare yet is left out, as are empty groups
     shown = {name: cut for name, runs in groups.items() if name not in pair_names
              and (cut := runs_at(runs, budget(runs)))}
+    estimates = [interval_estimates({name: groups[name]}, budget(groups[name]))[0] for name in shown]
     shown.update({a.name: a.arm for a in arms})
-    estimates = interval_estimates(shown)
+    estimates += interval_estimates({a.name: a.arm for a in arms})  # each cut at the steps all its seeds reached
     asked = [(x, y) for x, y in versus if x in shown and y in shown]
     common = min((budget(groups[n]) for pair in asked for n in pair), default=None)  # one budget for both sides
     comparisons = improvements([(f"{x} over {y}", runs_at(groups[x], common), runs_at(groups[y], common), False)

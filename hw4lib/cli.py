@@ -236,8 +236,9 @@ def _add_summary(sub) -> None:
                    help="the folder of runs: run folders, folders of seed runs, arms (default: results)")
     p.add_argument("--figure", type=Path, default=None,
                    help="PNG to write; the performance profile goes beside it (default: build/summary/<root>.png)")
-    p.add_argument("--threshold", type=float, default=protocol.GOAL,
-                   help=f"return to reach (default: {protocol.GOAL:g})")
+    p.add_argument("--threshold", type=float, default=None,
+                   help=f"return to reach (default: the handout's {protocol.GOAL:g} beside {protocol.ENV_ID} runs, "
+                        "none beside another env's)")
     p.add_argument("--at-step", type=int, default=None, metavar="STEP",
                    help="per-seed tables of the runs as they stood at this env step, and every estimate there on "
                         "the runs that reached it (default: the runs' end, each arm at the steps all its seeds "
@@ -338,11 +339,11 @@ def _print_groupings(root: Path, by_settings: list) -> None:
 
 def _print_tables(args: argparse.Namespace, groups: dict, result) -> None:
     """Each group's per-seed table, the ablations, the interval estimates and the probabilities of improvement."""
-    at = "" if args.at_step is None else f", at step {args.at_step:,}"
-    for name, group_runs in groups.items():
-        print(f"### {name} ({tables.count(len(group_runs), 'seed')}{at})\n")
-        shown = group_runs if args.at_step is None else [runs.up_to(run, args.at_step) for run in group_runs]
-        print(f"{tables.display_table(analysis.results_table(shown, threshold=args.threshold))}\n")
+    for name, group_runs in groups.items():  # at the step of the group's interval estimates
+        step = args.at_step or max(runs.trained_so_far(run).steps for run in group_runs)
+        threshold = protocol.goal_for(group_runs[0].train_config.env_id) if args.threshold is None else args.threshold
+        print(f"### {name} ({tables.count(len(group_runs), 'seed')}, at step {step:,})\n")
+        print(f"{tables.display_table(analysis.results_table(group_runs, threshold=threshold, step=step))}\n")
     for ablation in result.ablations:
         print(f"{tables.ablation_table(ablation)}\n")
     where = f"at step {args.at_step:,}" if args.at_step else "each group at its longest run's steps, each arm at " \

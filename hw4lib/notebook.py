@@ -36,7 +36,7 @@ from .runs import RunFolder, load_run, load_runs
 from .tables import count, make_table, seeds_text, value_bias_table
 
 
-DEFAULT_STEPS = 20_000  # what a notebook trains when there are no runs: too few to learn a MuJoCo env
+PEER = "sb3-td3"  # the group of the peer's runs (benchmarks/peer_sb3_td3.py) beside the reported ones
 WARMUP_SHARE = 5  # an own budget warms up for at most a fifth of its steps (own_budget), so it always updates
 
 
@@ -193,13 +193,13 @@ def _env_int(name: str, low: int) -> int | None:
     return value
 
 
-def own_budget(default_steps: int | None = None) -> OwnBudget | None:
+def own_budget() -> OwnBudget | None:
     """The notebooks' budget switch, checked before anything trains (``report`` asks it first, so a bad one
     is one line): ``HW4_TRAIN_STEPS`` steps per seed, ``HW4_TRAIN_SEEDS`` seeds (default 1), a warm-up of
     ``HW4_LEARNING_STARTS`` steps, by default the reported runs' 10,000 or, when that is more than a fifth
     of the budget, a fifth of it (a 2,000-step budget warms up for 400 and then updates 1,600 times).
-    None when ``HW4_TRAIN_STEPS`` is unset and no ``default_steps`` is given."""
-    steps = _env_int("HW4_TRAIN_STEPS", 1) or default_steps
+    None when ``HW4_TRAIN_STEPS`` is unset: the notebooks then train nothing."""
+    steps = _env_int("HW4_TRAIN_STEPS", 1)
     if steps is None:
         return None
     seeds = _env_int("HW4_TRAIN_SEEDS", 1) or 1
@@ -225,27 +225,43 @@ class Runs:
     others: list         # the other algorithm's runs in the same folder (for the comparisons)
     trained_here: bool = False
 
+    def shown(self) -> list:
+        """The runs of both algorithms that 2.2 and 2.3 show: trained here, the other algorithm's are trained by
+        its own notebook (any in the folder now are an earlier build's)."""
+        return self.runs + ([] if self.trained_here else self.others)
+
+
+def runs_beside(found: Runs) -> dict[str, list]:
+    """The groups 2.3 shows beside the reported runs, from their folder: each ablation arm paired with them
+    (``grids.pairings``) and Stable-Baselines3's TD3; none for runs trained here."""
+    if found.trained_here:
+        return {}
+    groups, pairs = grouping.load_groups(found.source)
+    beside = {arm: groups[arm] for arm, reference in pairs if reference in ("ddpg", "td3") and arm in groups}
+    return {**beside, **({PEER: groups[PEER]} if PEER in groups else {})}
+
 
 def results_folder() -> Path:
     return Path(os.environ.get("HW4_RESULTS", "").strip() or RESULTS).resolve()
 
 
-def check_runs_folder(runs: Path) -> None:
+def check_runs_folder(runs: Path, env_id: str | None = None) -> None:
     """Refuse, in one line naming what is missing and the command that makes it, a folder of runs that cannot make
-    the handout's PDF: no runs at all, runs of one algorithm only (2.2 shows DDPG, 2.3 TD3), or runs of more
-    than one env (the PDF is about one). Checked before any notebook runs, so nothing trains and nothing is
-    written."""
+    the handout's PDF: no runs at all, runs of one algorithm only (2.2 shows DDPG, 2.3 TD3), runs of more than
+    one env (the PDF is about one), or (``env_id``: ``HW4_ENV``) none of the env asked for. Checked before any
+    notebook runs, so nothing trains and nothing is written."""
     found = {algo: load_runs(runs / algo) for algo in ("ddpg", "td3")}  # the folders load_or_train reads
+    where = shown_path(runs)
     if not any(found.values()):
-        raise UsageError(f"--runs {runs}: no runs there (it needs {runs / 'td3'}/seed* and {runs / 'ddpg'}/seed*); "
-                         f"make them with `make train RUNS={runs}`")
+        raise UsageError(f"{where}: no runs there (it needs {where}/td3/seed* and {where}/ddpg/seed*); make them "
+                         f"with `make train RUNS={where}`")
     for algo, other in (("ddpg", "td3"), ("td3", "ddpg")):
         if not found[algo]:
             like, first = found[other][0].train_config, found[other][0]  # the other algorithm's protocol
             seeds = " ".join(str(s) for s in sorted({run.train_config.seed for run in found[other]}))
-            raise UsageError(f"--runs {runs}: {other.upper()} runs but no {algo.upper()} runs (in {runs / algo}), "
+            raise UsageError(f"{where}: {other.upper()} runs but no {algo.upper()} runs (in {where}/{algo}), "
                              f"which the PDF's {'2.2' if algo == 'ddpg' else '2.3'} shows; make them with "
-                             f"`{PROG} sweep sweeps/reported.toml --root {runs} --only {algo} --env {like.env_id} "
+                             f"`{PROG} sweep sweeps/reported.toml --root {where} --only {algo} --env {like.env_id} "
                              f"--total-steps {like.total_steps} --seeds {seeds} --learning-starts "
                              f"{first.agent_config.learning_starts} --eval-every {like.eval_every} --eval-episodes "
                              f"{like.eval_episodes}`")
@@ -254,14 +270,25 @@ def check_runs_folder(runs: Path) -> None:
         envs.setdefault(run.train_config.env_id, []).append(f"{run.algo}/{run.run_dir.name}")
     if len(envs) > 1:
         which = "; ".join(f"{env}: {', '.join(names)}" for env, names in envs.items())
-        raise UsageError(f"--runs {runs}: runs of {len(envs)} envs ({which}); the PDF shows one env: give each "
+        raise UsageError(f"{where}: runs of {len(envs)} envs ({which}); the PDF shows one env: give each "
                          "env's runs a folder of its own")
+    if env_id and env_id not in envs:
+        raise UsageError(missing_runs(runs, "td3", env_id, found["td3"]) + f" (HW4_ENV={env_id})")
+
+
+def missing_runs(results: Path, algo: str, env_id: str, found: list) -> str:
+    """Why there is nothing of ``algo`` on ``env_id`` to show, and the two ways to get it, in one line."""
+    what = f"runs of {found[0].train_config.env_id}, not {env_id}," if found else f"no runs of {env_id}"
+    make = ("make train RUNS=runs" if env_id == ENV_ID else
+            f"{PROG} sweep sweeps/reported.toml --root runs --env {env_id}")
+    return (f"{shown_path(results / algo)} holds {what} and HW4_TRAIN_STEPS is unset: make them with `{make}` and "
+            f"show them with `make report RUNS=runs`, or set HW4_TRAIN_STEPS=<steps> to train some here")
 
 
 def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
-    """The runs of ``algo`` on ``env_id`` from ``HW4_RESULTS`` (default ``results/``); with none, or with
-    ``HW4_TRAIN_STEPS`` set, the reported group's settings (``sweeps/reported.toml``) trained here on the
-    budget of ``own_budget`` (default 20,000 steps, one seed). ``run_listing`` shows which runs it found."""
+    """The runs of ``algo`` on ``env_id`` from ``HW4_RESULTS`` (default ``results/``), or with ``HW4_TRAIN_STEPS``
+    set the reported group's settings (``sweeps/reported.toml``) trained here on the budget of ``own_budget``;
+    neither: a ``UsageError`` saying how to get them. ``run_listing`` shows which runs it found."""
     results = results_folder()
     here = ROOT / "build" / "notebook-runs"
     here = here if env_id == ENV_ID else here / env_id.replace(":", "_").replace("/", "_")
@@ -271,14 +298,9 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     source = results if runs else here
     if runs:
         print(f"loaded {count(len(runs), 'run')} from {shown_path(results / algo)} ({env_id}; nothing is trained here)")
+    elif budget is None:  # the notebooks train only what HW4_TRAIN_STEPS asks for
+        raise UsageError(missing_runs(results, algo, env_id, found))
     else:
-        if found:
-            print(f"the runs in {shown_path(results / algo)} are of {found[0].train_config.env_id}, not {env_id}")
-        if not budget:
-            print(f"No runs of {env_id} in {shown_path(results / algo)}: produce them with `make train`,\n"
-                  f"or set HW4_TRAIN_STEPS. Training {DEFAULT_STEPS:,} steps per seed\n"
-                  + ("here instead, far too few for Hopper to learn." if env_id == ENV_ID else "here instead."))
-        budget = budget or own_budget(DEFAULT_STEPS)
         every = min(_reported_grid().train_config.eval_every, max(1, budget.steps // 4))  # a few evaluations
         grid = _reported_grid(root=here, env=env_id, total_steps=budget.steps, seeds=range(budget.seeds),
                               train={"eval_every": every}, overrides={"learning_starts": budget.learning_starts})
@@ -313,9 +335,11 @@ def collapse(runs: list, table: analysis.ResultsTable) -> None:
         print(f"no critic bias here: every episode of {runs[0].train_config.env_id} measured was truncated within "
               f"the {VALUE_BIAS_MARGIN} states left out after a time limit")
     best = {row["seed"]: row for row in table.seeds if row["best_return"] is not None}
-    collapsed = [seed for seed, row in best.items() if row["final_return"] < 0.5 * row["best_return"]]
-    print(f"seeds whose final evaluation is below half of their best: {len(collapsed)} of {len(best)}"
-          + (f" ({seeds_text(collapsed)})" if collapsed else ""))
+    positive = [seed for seed, row in best.items() if row["best_return"] > 0]  # "half of a best" needs best > 0
+    collapsed = [seed for seed in positive if best[seed]["final_return"] < 0.5 * best[seed]["best_return"]]
+    print(f"seeds whose final evaluation is below half of their best: {len(collapsed)} of {len(positive)}"
+          + (f" ({seeds_text(collapsed)})" if collapsed else "")
+          + ("" if len(positive) == len(best) else f" with a positive best, of {len(best)}"))
     for seed, row in best.items():
         print(f"  seed {seed}: best {row['best_return']:.1f} at step {row['best_step']:,}, "
               f"final {row['final_return']:.1f}")
@@ -347,9 +371,10 @@ def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:
     film = [f"{best.algo.upper()} seed {best.train_config.seed}, the best final evaluation: "
             f"{last['mean_return'][-1]:.1f} at step {int(last['step'][-1]):,}; its first evaluation episode "
             f"returned {last['returns'][-1][0]:.1f}."]
-    if best.metadata.get("status") != "complete":
-        film.append(f"The run is still going: the video shows its last checkpoint "
-                    f"(step {int(best.metadata.get('step', 0)):,}), not the weights of that evaluation.")
+    if best.status != "complete":
+        film.append(f"The run is {'still training' if best.status == 'running' else 'stopped, not complete'}: the "
+                    f"video shows its last checkpoint (step {int(best.metadata.get('step', 0)):,}), not the weights "
+                    f"of that evaluation.")
     if not setup.mujoco:
         print(f"no video: {setup.env_id} is not a MuJoCo env (hw4lib.render films MuJoCo envs)")
     elif setup.backend is None:
@@ -400,7 +425,7 @@ def peer_groups(runs: list, source: Path, step: int) -> dict[str, list]:
     from the groups beside ``runs`` in ``source``; a group with no run there left out."""
     here = grouping.load_groups(source)[0]
     peer = {"TD3, target actor": runs, "TD3, online actor": here.get("td3-online", []),
-            "SB3 TD3": here.get("sb3-td3", [])}
+            "SB3 TD3": here.get(PEER, [])}
     peer = {name: analysis.runs_at(group, step) for name, group in peer.items()}  # as they stood there
     return {name: group for name, group in peer.items() if group}
 

@@ -21,6 +21,13 @@ EVAL_EVERY = 5_000       # a deterministic evaluation every this many env steps,
 EVAL_EPISODES = 10       # of this many episodes each, as the TD3 paper
 
 GOAL = 1500              # the handout (2.3): "final episodic return ... 1500 or higher"
+
+
+def goal_for(env_id: str) -> float | None:
+    """The return to reach beside runs of ``env_id``: the handout's ``GOAL`` for Hopper, none for another env."""
+    return GOAL if env_id == ENV_ID else None
+
+
 # the appendix's spread of late evaluations: how often a run's evaluations in its last SPREAD_LAST_STEPS steps
 # reach SPREAD_THRESHOLD, a trained hopper's return (the TD3 paper's runs end near 2,400-3,400)
 SPREAD_THRESHOLD = 2500.0

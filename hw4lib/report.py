@@ -32,7 +32,7 @@ from . import webpage
 from .bundle import write_bundle
 from .document import BUILD_LOG_TAG, FRONT_LATEX, TEMPLATES, ReportBuildError, cell_filters
 from .errors import UsageError
-from .notebook import check_runs_folder, own_budget
+from .notebook import check_runs_folder, own_budget, results_folder
 from .protocol import ROOT
 
 NOTEBOOKS = ("01_monotonic_improvement.ipynb", "02_ddpg_hopper.ipynb", "03_td3_hopper.ipynb")
@@ -284,8 +284,8 @@ def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path
     budget = own_budget()  # a bad HW4_TRAIN_STEPS, or one that is all warm-up, is one line here, not a failed cell
     if runs is not None:
         runs = Path(runs).resolve()  # the kernels run in notebooks/
-        if budget is None:  # with HW4_TRAIN_STEPS the notebooks train their own runs and read none
-            check_runs_folder(runs)
+    if budget is None:  # with HW4_TRAIN_STEPS the notebooks train their own runs and read none
+        check_runs_folder(runs or results_folder(), os.environ.get("HW4_ENV", "").strip() or None)
     require_tex_tools()
     executed, log = {}, []
     for name in NOTEBOOKS:

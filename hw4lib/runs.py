@@ -70,6 +70,7 @@ class Run:
     metadata: dict[str, Any]
     episodes: dict[str, np.ndarray]
     evaluations: dict[str, Any]
+    status: str = "complete"  # when loaded: "complete", "running" (a live process trains it) or "stopped"
 
 
 def _table(path: Path, columns: tuple[str, ...]) -> dict[str, Any]:
@@ -80,14 +81,20 @@ def _table(path: Path, columns: tuple[str, ...]) -> dict[str, Any]:
     return {c: found[c] if c in found else np.full(rows, np.nan) for c in columns}
 
 
-def load_run(run_dir: str | Path) -> Run:
-    """One run folder's config, metadata and records."""
+def load_run(run_dir: str | Path, probe_lock: bool = True) -> Run:
+    """One run folder's config, metadata and records, and its status: complete, running (a live process holds
+    its lock) or stopped. ``probe_lock`` False: a run whose metadata says running is taken at its word (the
+    probe holds the lock for a moment, which a sweep's progress lines must not do to the runs they watch)."""
     folder = RunFolder(run_dir)
     data = folder.config_json()
+    train_config, metadata = _train_config(data), folder.metadata()
+    status = "complete" if _closed(metadata, folder.has_final(), train_config.total_steps) else "stopped"
+    if status == "stopped" and metadata.get("status") == "running":  # killed, or training now
+        status = "running" if not probe_lock or folder.is_locked() else "stopped"
     return Run(run_dir=folder.path, algo=data["algo"], agent_config=_agent_config(data),
-               train_config=_train_config(data), metadata=folder.metadata(),
+               train_config=train_config, metadata=metadata,
                episodes=_table(folder.path / EPISODES, EPISODE_COLUMNS),
-               evaluations=_table(folder.path / EVALUATIONS, EVALUATION_COLUMNS))
+               evaluations=_table(folder.path / EVALUATIONS, EVALUATION_COLUMNS), status=status)
 
 
 def run_folders(root: str | Path) -> list[Path]:
@@ -383,7 +390,7 @@ class RunFolder:
     def state(self, total_steps: int | None = None, probe_lock: bool = True) -> RunState:
         if not self.started():
             return RunState("not started", 0, None, None, ())
-        run = load_run(self.path)
+        run = load_run(self.path, probe_lock)
         steps, walls = run.episodes["step"], run.episodes["wall_time"]
         rate = run.metadata.get("steps_per_second")
         if len(steps) > 1:  # recent speed, not the whole run's average
@@ -391,11 +398,10 @@ class RunFolder:
             if walls[-1] > walls[k]:
                 rate = float((steps[-1] - steps[k]) / (walls[-1] - walls[k]))
         means = run.evaluations["mean_return"]
-        total = run.train_config.total_steps if total_steps is None else total_steps
-        if _closed(run.metadata, self.has_final(), total):  # the loaded metadata: not read again
-            status = "complete"
-        else:
-            status = "running" if probe_lock and self.is_locked() else "stopped"
+        status = run.status
+        if total_steps is not None and total_steps != run.train_config.total_steps:  # a budget asked of it
+            status = "complete" if _closed(run.metadata, self.has_final(), total_steps) else \
+                "running" if status == "running" else "stopped"
         machine = run.metadata.get("machine", {})
         hosts = tuple(dict.fromkeys(e["host"] for e in run.metadata.get("ran_on", []))) \
             or ((machine["host"],) if "host" in machine else ())

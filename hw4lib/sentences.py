@@ -23,10 +23,10 @@ from .tables import count, hyperparameter_table, listing, make_table, seeds_text
 
 def run_listing(runs: list):
     """The run folders as a table: seed, status, steps trained, episodes and evaluations."""
-    listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.metadata.get("status", "?"),
+    listing = [[shown_path(run.run_dir), str(run.train_config.seed), run.status,
                 f"{trained_so_far(run).steps:,}/{run.train_config.total_steps:,}", f"{len(run.episodes['episode'])}",
                 f"{len(run.evaluations['step'])}"] for run in runs]
-    running = [run for run in runs if run.metadata.get("status") != "complete"]
+    running = [run for run in runs if run.status != "complete"]
     return make_table(["run folder", "seed", "status", "env steps", "training episodes", "evaluations"], listing,
                       caption="" if not running else f"{len(running)} of {count(len(runs), 'run')} "
                       f"{'is' if len(running) == 1 else 'are'} not complete: the "
@@ -51,14 +51,15 @@ def budgets_text(runs: list) -> str:
     """Each run's budget as its folder records it: the budget it started with and every extension
     (``resume --total-steps``), e.g. 'Seeds 0-4 were trained for 300,000 steps, then extended to 400,000 ...'."""
     by_history: dict[tuple[int, ...], list[int]] = {}
-    for run in runs:
+    unfinished = [run for run in runs if run.status != "complete"]
+    for run in (run for run in runs if run.status == "complete"):
         budgets = [run.train_config.total_steps]
         for entry in run.metadata.get("extended", []):  # each continuation, with the budget it ran to
             budgets.append(int(entry.get("total_steps", budgets[-1])))
         first = budgets[1] if len(budgets) > 1 else budgets[0]  # the budget the run was started with
         history = tuple(dict.fromkeys([first, *(b for b in budgets[1:] if b > first)]))
         by_history.setdefault(history, []).append(run.train_config.seed)
-    if len(by_history) == 1 and len(next(iter(by_history))) == 1:
+    if not unfinished and len(by_history) == 1 and len(next(iter(by_history))) == 1:
         return f"Every run was trained to a budget of {next(iter(by_history))[0]:,} steps."
     parts = []
     for history, seeds in sorted(by_history.items()):
@@ -70,13 +71,23 @@ def budgets_text(runs: list) -> str:
             parts.append(f"{who} {'was' if len(seeds) == 1 else 'were'} trained to {history[0]:,} steps, then "
                          f"extended to {' and then '.join(f'{b:,}' for b in history[1:])} (`resume --total-steps`, "
                          f"which replays the first {history[0]:,} bit for bit).")
-    return " ".join(parts)
+    return " ".join(parts + [_unfinished_text(run) for run in unfinished])
 
 
-def whose_runs(found: Runs) -> str:
-    """Whose runs the Hopper sections show: the committed reference runs, or runs trained on given dates and
-    machines by this checkout (their metadata.json: start time, CPU, commit)."""
-    runs = found.runs + ([] if found.trained_here else found.others)  # both algorithms' runs, when loaded
+def _unfinished_text(run: Any) -> str:
+    """'Seed 2 stopped at step 1,998 of its 3,000 (`resume` continues it).' or '... is still training ...'."""
+    steps, budget = trained_so_far(run).steps, run.train_config.total_steps
+    if run.status == "running":
+        return f"Seed {run.train_config.seed} is still training, at step {steps:,} of its {budget:,}."
+    return f"Seed {run.train_config.seed} stopped at step {steps:,} of its {budget:,} (`resume` continues it)."
+
+
+def whose_runs(found: Runs, beside: dict[str, list] | None = None) -> str:
+    """Whose runs the Hopper sections show, every source named: the committed reference runs, or runs trained
+    on given dates and machines by this checkout (their metadata.json: start time, CPU, commit), or by the
+    notebooks' budget switch; and ``beside``, the groups 2.3 shows next to them (ablation arms, the peer's
+    runs: ``notebook.runs_beside``)."""
+    runs = found.shown()
     dates = sorted({str(run.metadata.get("started", "?"))[:10] for run in runs})
     when = dates[0] if len(dates) == 1 else f"between {dates[0]} and {dates[-1]}"
     machine = [run.metadata.get("machine", {}) for run in runs]
@@ -84,26 +95,57 @@ def whose_runs(found: Runs) -> str:
     cores = sorted({m.get("cpus") for m in machine if m.get("cpus")})
     where = " and ".join(cpus) + (f" ({'/'.join(map(str, cores))} cores)" if cores else "")
     commits = sorted({str(run.metadata.get("git_commit", "?"))[:7] for run in runs})
+    algos = listing(sorted({run.algo.upper() for run in runs}))
+    extra = ""
+    if beside:
+        folders = sorted({shown_path(Path(group[0].run_dir).parent.parent) for group in beside.values()})
+        extra = (f", and in 2.3 the {count(sum(map(len, beside.values())), 'run')} of "
+                 f"{listing([f'`{name}`' for name in beside])} beside them (in "
+                 f"{listing([f'`{folder}`' for folder in folders])})")
     if Path(found.source).resolve() == RESULTS.resolve():
-        return (f"The runs shown are the committed reference runs in `results/` ({count(len(runs), 'run')}, "
-                f"started {when}); `results/README.md` gives the command, date, commit and machine of each.")
+        return (f"The runs shown are the committed reference runs in `results/`: {count(len(runs), 'run')} of "
+                f"{algos} started {when}{extra}; `results/README.md` gives the command, date, commit and machine "
+                f"of each.")
     head = git_commit()[:7]
     by = (f"this checkout (commit {head})" if commits == [head] else
           f"hw4lib at commit{'s' if len(commits) > 1 else ''} {', '.join(commits)}")
-    how = "by this notebook's budget switch (`HW4_TRAIN_STEPS`)" if found.trained_here else \
-        f"in `{shown_path(found.source)}`"
-    return (f"The runs shown are not the committed reference runs: {count(len(runs), 'run')} trained {how}, "
-            f"started {when} on {where} by {by}.")
+    how = f"in `{shown_path(found.source)}`"
+    if found.trained_here:
+        how = (f"by the notebooks' budget switch (`HW4_TRAIN_STEPS`) into `{shown_path(found.source)}` (2.3's TD3 "
+               f"runs are trained there the same way)")
+    return (f"The runs shown are not the committed reference runs: {count(len(runs), 'run')} of {algos} trained "
+            f"{how}, started {when} on {where} by {by}{extra}.")
+
+
+def _protocol(run: Any) -> tuple[int, int]:
+    return run.train_config.eval_every, run.train_config.eval_episodes
+
+
+def _protocol_text(protocol: tuple[int, int]) -> str:
+    return f"every {protocol[0]:,} env steps for {count(protocol[1], 'episode')}"
 
 
 def evaluation_text(runs: list) -> str:
-    """How the runs were evaluated, from their configs."""
-    every = _steps([run.train_config.eval_every for run in runs])
-    episodes = _steps([run.train_config.eval_episodes for run in runs])
-    return (f"*Evaluation.* Every {every} env steps the training loop runs the deterministic policy "
-            f"$\\mu(s; \\theta)$, without noise, for {episodes} episodes on a separate env; an evaluation return is "
-            f"their mean. A run's *final eval* is its last evaluation, its *last three* the mean of its last three "
-            f"(one evaluation is a noisy draw: a trained policy fails on some episodes and not on others).")
+    """How the runs were evaluated, from their configs: one sentence where every run shares one protocol, else
+    each algorithm's, and within one each run's where its runs differ."""
+    protocols = sorted({_protocol(run) for run in runs})
+    if len(protocols) == 1:
+        (every, episodes), = protocols
+        head = (f"Every {every:,} env steps the training loop runs the deterministic policy $\\mu(s; \\theta)$, "
+                f"without noise, for {episodes} episodes on a separate env; an evaluation return is their mean.")
+    else:
+        parts = []
+        for algo in sorted({run.algo for run in runs}):
+            own = sorted((run for run in runs if run.algo == algo), key=lambda run: run.train_config.seed)
+            seeds = {p: [r.train_config.seed for r in own if _protocol(r) == p]
+                     for p in dict.fromkeys(map(_protocol, own))}
+            parts.append(f"{algo.upper()} " + (_protocol_text(next(iter(seeds))) if len(seeds) == 1 else ", ".join(
+                f"{seeds_text(who)} {_protocol_text(p)}" for p, who in seeds.items())))
+        head = ("The training loop runs the deterministic policy $\\mu(s; \\theta)$, without noise, on a separate "
+                f"env, as often and for as many episodes as each run's config says: {'; '.join(parts)}. An "
+                "evaluation return is the mean over its episodes.")
+    return (f"*Evaluation.* {head} A run's *final eval* is its last evaluation, its *last three* the mean of its "
+            f"last three (one evaluation is a noisy draw: a trained policy fails on some episodes and not on others).")
 
 
 def too_short(runs: list, name: str) -> str | None:

@@ -150,10 +150,11 @@ def display_table(table: ResultsTable) -> Table:
     mean and the sample std over seeds (the threshold column: over the seeds that reached it)."""
     seeds, s = table.seeds, table.summary
     same_final = len(seeds) > 1 and len({r["final_step"] for r in seeds}) == 1
-    same_total = len(seeds) > 1 and len({r["total_steps"] for r in seeds}) == 1
+    same_total = len(seeds) > 1 and len({r["total_steps"] for r in seeds}) == 1 and all(
+        r["status"] == "complete" for r in seeds)  # else each row says how far it got, of what budget
     one = "{:.1f}".format
     final = [("final_return", one)] + ([] if same_final else [("final_step", _steps_short)])
-    trained = ([] if same_total else [("total_steps", _steps_short)]) + [("wall_time", _seconds)]
+    trained = ([] if same_total else [("total_steps", _trained)]) + [("wall_time", _seconds)]
     best = [("best_return", one), ("best_step", _steps_short)]
 
     def cell(row: Mapping[str, Any], *columns: tuple[str, Any], sep: str, pm: str = "", missing: str = "–") -> str:
@@ -166,7 +167,7 @@ def display_table(table: ResultsTable) -> Table:
     mean, std = ({k: v[i] if isinstance(v, tuple) else v for k, v in s.items()} for i in (0, 1))
     cells = []
     glued = (f"{_NBSP}at{_NBSP}", f",{_NBSP}", "")
-    for r, name, (at, comma, pm) in [(r, str(r["seed"]), glued) for r in seeds] + [
+    for r, name, (at, comma, pm) in [(_with_status(r), str(r["seed"]), glued) for r in seeds] + [
             (mean, "mean", glued), (std, f"±{_NBSP}std", (", ", ", ", "± "))]:
         first = cell(r, ("steps_to_threshold", _steps_short), ("time_to_threshold", _seconds), sep=comma, pm=pm,
                      missing="not reached")
@@ -181,14 +182,36 @@ def display_table(table: ResultsTable) -> Table:
     same = ", ".join(x for x in (f"{seeds[0]['total_steps']:,} steps" if same_total else "",
                                  f"last evaluation at {seeds[0]['final_step']:,}" if same_final else "") if x)
     threshold = s["threshold"]
+    short = [r for r in seeds if r["short"]]
     caption = ((f"All seeds: {same}. " if same else "")
                + "Best: the highest evaluation; train return: with exploration noise; k: 1,000 steps; last two "
-               "rows: mean and std.")
+               "rows: mean and std" + (f", of the {count(len(seeds) - len(short), 'seed')} that reached "
+                                       f"{s['step']:,} steps, each as it stood there; short of it, at "
+                                       f"{'its' if len(short) == 1 else 'their'} last evaluation and left out: "
+                                       f"{seeds_text([r['seed'] for r in short])}" if short else "") + ".")
     header = ["seed", "final eval return" if same_final else "final eval return, at step",
               "best eval return, at step", "train return (last 10)"]
     header += [] if threshold is None else [f"first eval ≥ {threshold:g}: step, time"]
     header += ["wall time" if same_total else "trained: steps, wall time"]
     return make_table(header, cells, caption=caption)
+
+
+def _trained(value: Any) -> str:
+    """The steps trained, and for a run not complete its budget and status: '2.5k of 4k, stopped'."""
+    if isinstance(value, tuple):
+        steps, budget, status = value
+        return f"{_steps_short(steps)} of {_steps_short(budget)}, {_STATUS_SHOWN[status]}"
+    return _steps_short(value)
+
+
+_STATUS_SHOWN = {"running": "training", "stopped": "stopped"}
+
+
+def _with_status(row: Mapping[str, Any]) -> Mapping[str, Any]:
+    """A run's row with, where it is not complete, its steps trained joined to its budget and status."""
+    if row["status"] == "complete":
+        return row
+    return {**row, "total_steps": (row["total_steps"], row["budget"], row["status"])}
 
 
 _SYMBOLS = {  # field -> (markdown math, LaTeX math): the handout's names (Algorithms 1 and 2)
@@ -278,6 +301,10 @@ def interval_table(estimates: Sequence[GroupEstimates]) -> Table:
         cells.append([g.name, _steps_span(g.last_steps), str(g.n), _kind(values)] + [_interval(e) for e in values])
     caption = (f"IQM: interquartile mean. [{CI}]: percentile bootstrap over runs ({MIN_RUNS_FOR_CI} or more); "
                f"[{RANGE}]: min and max (fewer). Final eval: the last evaluation; last three: their mean.")
+    for g in estimates:  # the runs each row leaves out, by name: n alone does not say which
+        if g.left_out:
+            caption += (f" {g.name}, at {g.step:,} steps, leaves out "
+                        + listing([f"seed {seed} ({steps:,} steps)" for seed, steps in g.left_out]) + ".")
     return make_table(header, cells, caption=caption)
 
 
@@ -318,8 +345,10 @@ def ablation_table(ablation: Ablation) -> Table:
     return make_table(header, cells, caption=caption)
 
 
-def spread_table(rows: Sequence[Spread], eval_episodes: int, last_steps: int) -> Table:
-    """``analysis.evaluation_spread``: count, mean, std, min, max and how many reached the threshold."""
+def spread_table(rows: Sequence[Spread], eval_episodes: int | Sequence[int], last_steps: int) -> Table:
+    """``analysis.evaluation_spread``: count, mean, std, min, max and how many reached the threshold.
+    ``eval_episodes``: the episodes of one evaluation, or each run's (``TrainConfig.eval_episodes``)."""
+    episodes = sorted({eval_episodes} if isinstance(eval_episodes, int) else set(eval_episodes))
     threshold = rows[0].threshold
     header = ["seed", "steps", "evaluations", "mean", "std", "min", "max"]
     header += [] if threshold is None else [f"≥ {threshold:g}"]  # None: no reference return for this env
@@ -333,7 +362,8 @@ def spread_table(rows: Sequence[Spread], eval_episodes: int, last_steps: int) ->
         std = r.values.std(ddof=1) if r.values.size > 1 else 0.0
         cells.append([name, steps, str(r.values.size), f"{r.values.mean():.1f}", f"{std:.1f}",
                       f"{r.values.min():.1f}", f"{r.values.max():.1f}", f"{r.reached}/{r.values.size}"][:len(header)])
-    caption = (f"Deterministic evaluations ({eval_episodes} episodes each) in the last {last_steps:,} env steps "
+    caption = (f"Deterministic evaluations ({listing([str(n) for n in episodes]).replace(' and ', ' or ')} "
+               f"episodes each) in the last {last_steps:,} env steps "
                "of each run; std over those evaluations.")
     return make_table(header, cells, caption=caption)
 

@@ -148,7 +148,7 @@ def test_every_verb_of_the_help_works_from_the_file_alone(alone):
     (folder / "tiny.toml").write_text(TINY_SWEEP)  # sweep, Hopper for render's sake; summary of its folder
     assert "complete" in ok(run("sweep", "tiny.toml", "--workers", "1", "--no-progress"))
     summary = ok(run("summary", "sweep"))
-    assert "### td3 (1 seed)" in summary and (folder / "build" / "summary" / "sweep.png").exists()
+    assert "### td3 (1 seed, at step " in summary and (folder / "build" / "summary" / "sweep.png").exists()
 
     out = run("render", "sweep/td3/seed0", "--out", "hopper.mp4", "--width", "64", "--height", "64")
     if out.returncode == 0 or os.environ.get("CI") or any(render.probe_backend(b) is None for b in render.BACKENDS):

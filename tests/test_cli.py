@@ -214,7 +214,7 @@ def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_p
 
     assert main(["summary", str(root), "--figure", str(figure)]) == 0
     out = capsys.readouterr().out
-    assert "### td3 (1 seed)" in out and "| seed | final eval return, at step |" in out
+    assert "### td3 (1 seed, at step " in out and "| seed | final eval return, at step |" in out
     assert "Ablation td3-online" not in out  # no grid says what the arm is paired with
     grid = ('env = "Pendulum-v1"\ntotal_steps = 400\nseeds = [0]\nroot = "../.."\n[arms.td3]\nalgo = "td3"\n'
             '[arms.td3-online]\nalgo = "td3"\nfolder = "ablations/td3-online"\n'

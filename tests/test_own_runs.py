@@ -73,7 +73,8 @@ def check_pdf(text: str, root: Path, key: str) -> None:
     started = {json.loads((root / a / f"seed{s}" / "metadata.json").read_text())["started"][:10]
                for a in ("td3", "ddpg") for s in seeds}
     assert started == {datetime.date.today().isoformat()}
-    assert squeeze(f"The runs shown are not the committed reference runs: {2 * len(seeds)} runs trained in") in flat
+    assert squeeze(f"The runs shown are not the committed reference runs: {2 * len(seeds)} runs of DDPG and TD3 "
+                   "trained in") in flat
     assert squeeze(f"started {started.pop()} on {cpu_model()}") in flat
     # none of the reference runs' facts, no passage about runs that are not there, no raw values
     for stale in ("400,000", "300,000 steps per seed", "extended to", "committed reference runs in", "no arm",

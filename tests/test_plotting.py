@@ -20,6 +20,7 @@ import pytest  # noqa: E402
 from hw4lib import TD3Config, TrainConfig, load_run, train  # noqa: E402
 from hw4lib import analysis, grouping, plotting, protocol, sentences, tables  # noqa: E402
 from hw4lib import runs as run_folders  # noqa: E402
+from hw4lib.errors import UsageError  # noqa: E402
 from hw4lib.grids import load_sweep  # noqa: E402
 from tests.helpers import assert_latex_compiles  # noqa: E402
 
@@ -349,13 +350,21 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
     table = sentences.run_listing(found.runs)
     assert "| seed3 | 3 | complete | 400/400 |" in str(table).replace(f"{run_root}/", "")
 
-    # runs of another env are not used: the notebook trains instead, and says why (the training is stubbed)
+    # runs of another env are not used, and nothing trains unless HW4_TRAIN_STEPS asks: one line says how
     trained = []
     monkeypatch.setattr("hw4lib.training.train", lambda agent, cfg, folder, **kw: trained.append((agent, cfg, folder)))
+    with pytest.raises(UsageError) as refused:
+        notebook.load_or_train("td3", "Hopper-v5")
+    assert str(refused.value) == (f"{run_root.parent}/td3 holds runs of Pendulum-v1, not Hopper-v5, and "
+                                  "HW4_TRAIN_STEPS is unset: make them with `make train RUNS=runs` and show them with "
+                                  "`make report RUNS=runs`, or set HW4_TRAIN_STEPS=<steps> to train some here")
+    assert not trained
+    # with it, the notebook trains that budget (the training is stubbed) and says why
+    monkeypatch.setenv("HW4_TRAIN_STEPS", "20000")
     monkeypatch.setattr("hw4lib.runs.load_run", lambda folder: next(r for r in found.runs))
     notebook.load_or_train("td3", "Hopper-v5")
     out = capsys.readouterr().out
-    assert "are of Pendulum-v1, not Hopper-v5" in out and "Training 20,000 steps per seed" in out
+    assert "training TD3: 1 seed x 20,000 steps of Hopper-v5 (4,000 of warm-up)" in out
     ((agent, cfg, folder),) = trained
     # sweeps/reported.toml's TD3, whatever the library's default, warming up for a fifth of the 20,000 steps
     reported = next(arm for arm in load_sweep(protocol.REPORTED).arms if arm.name == "td3").agent_config

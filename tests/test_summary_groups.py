@@ -59,7 +59,7 @@ def test_the_readme_layout_makes_a_group_per_algorithm(trained, tmp_path, capsys
     assert out.startswith(f"Run folders under {runs} grouped by algorithm, env and settings")
     assert "- td3 (td3, Pendulum-v1, 2 runs): td3-s0, td3-s1\n" in out
     assert "- ddpg (ddpg, Pendulum-v1, 1 run): ddpg-s0\n" in out
-    assert "### td3 (2 seeds)" in out and "### ddpg (1 seed)" in out and "| td3 over ddpg |" in out
+    assert "### td3 (2 seeds, at step " in out and "### ddpg (1 seed, at step " in out and "| td3 over ddpg |" in out
 
 
 def test_a_folder_of_seed_runs_keeps_its_group_beside_loose_runs(trained, tmp_path, capsys):
@@ -77,7 +77,8 @@ def test_a_folder_of_seed_runs_keeps_its_group_beside_loose_runs(trained, tmp_pa
     out = capsys.readouterr().out
     assert "- ddpg-2 (ddpg, Pendulum-v1, 1 run): ddpg-s2; the settings of ddpg" in out
     assert "- ddpg " not in out  # the folder of seed runs is named after its folder, as before: no line
-    assert "### ddpg (2 seeds)" in out and "### ddpg-2 (1 seed)" in out and "### td3 (1 seed)" in out
+    assert "### ddpg (2 seeds, at step " in out and "### ddpg-2 (1 seed, at step " in out
+    assert "### td3 (1 seed, at step " in out
 
 
 def test_runs_of_other_settings_are_not_merged_but_a_longer_budget_is_the_same_settings(trained, tmp_path):

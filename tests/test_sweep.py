@@ -374,7 +374,7 @@ def test_summary_of_a_sweep_folder_pairs_its_arms_by_the_grid_kept_in_them(local
     rows = [line for line in str(tables.ablation_table(expected)).splitlines()
             if line.startswith(("| 0 |", "| 1 |", "| mean"))]
     assert len(rows) == 3 and all(row in out for row in rows)  # the same pairs, found through the kept grid
-    assert "### reference (2 seeds)" in out and "Ablation online" in out and "| online over reference |" in out
+    assert "### reference (2 seeds, at step " in out and "Ablation online" in out and "| online over reference |" in out
     assert main(["summary", str(tmp_path / "elsewhere" / "nothing")]) == 2
     assert "no run folders under" in capsys.readouterr().err
 
