@@ -471,9 +471,16 @@ def _print_summary(run) -> None:
               f"{ev['mean_return'][-1]:.1f} ± {ev['std_return'][-1]:.1f} at step {int(ev['step'][-1])}")
 
 
-def _evaluate(args: argparse.Namespace) -> None:
+def _check_episodes(args: argparse.Namespace) -> None:
+    """``--episodes`` and ``--seed`` of evaluate and render: start states are seeded from 0 up (gymnasium's)."""
     if args.episodes <= 0:
         raise UsageError(f"--episodes must be a positive integer, got {args.episodes}")
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed must be an integer >= 0 (a start state's seed), got {args.seed}")
+
+
+def _evaluate(args: argparse.Namespace) -> None:
+    _check_episodes(args)
     cfg = runs.RunFolder(args.run_dir).train_config()  # a missing or foreign folder is refused before any env work
     agent = runs.load_agent(args.run_dir)
     seeds = rollout.evaluation_seeds(cfg.seed, args.episodes) if args.seed is None else \
@@ -502,7 +509,8 @@ def _render_line(result: dict, index: int, seed: int | None, eval_episodes: int)
 
 
 def _render(args: argparse.Namespace) -> None:
-    for name in ("episodes", "width", "height", "fps"):
+    _check_episodes(args)
+    for name in ("width", "height", "fps"):
         if getattr(args, name) <= 0:
             raise UsageError(f"--{name} must be positive, got {getattr(args, name)}")
     # render_run refuses a missing or foreign folder before any GL work

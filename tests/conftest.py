@@ -7,7 +7,14 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # `tests.fake_envs:...` env ids import from the repo root
     sys.path.insert(0, str(ROOT))
 
-from tests.helpers import environment  # noqa: E402
+from tests.helpers import environment, require_tools  # noqa: E402
+
+
+def pytest_runtest_setup(item):
+    """``@pytest.mark.needs("xelatex", ...)``: the commands a test needs, through the one guard (skipped here,
+    failed under CI, which installs them)."""
+    for mark in item.iter_markers("needs"):
+        require_tools(*mark.args, **mark.kwargs)
 
 
 @pytest.fixture

@@ -103,13 +103,27 @@ def unavailable(reason: str, installed: str) -> None:
     pytest.skip(reason)
 
 
+def require_tools(*tools: str, installed: str = "make system-deps") -> None:
+    """The commands a test needs, through the one guard (``unavailable``): skipped here, failed under CI."""
+    missing = [tool for tool in tools if shutil.which(tool) is None]
+    if missing:
+        unavailable(f"{', '.join(missing)} not installed", installed)
+
+
+def require_module(name: str, installed: str = "requirements.txt") -> None:
+    """A Python module a test needs, through the one guard (``unavailable``): skipped here, failed under CI."""
+    import importlib
+
+    try:
+        importlib.import_module(name)
+    except ImportError as err:
+        unavailable(f"{name} cannot be imported ({err})", installed)
+
+
 # ---- LaTeX ---------------------------------------------------------------------------
 def skip_without_xelatex() -> None:
-    """Skips the test where xelatex is not installed."""
-    import pytest
-
-    if shutil.which("xelatex") is None:
-        pytest.skip("xelatex is not installed: the LaTeX was not compiled")
+    """The test needs xelatex (``require_tools``: skipped here, failed under CI)."""
+    require_tools("xelatex")
 
 
 def assert_latex_compiles(folder: Path, *bodies: str, monofont: str | None = None) -> None:

@@ -22,8 +22,11 @@ from hw4lib.cli import main  # noqa: E402
 from tests.helpers import assert_latex_compiles, skip_without_xelatex  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
-needs_results = pytest.mark.skipif(not (RESULTS / "td3").is_dir() or not (RESULTS / "ddpg").is_dir(),
-                                   reason="the committed results/ are not in this checkout")
+
+
+def test_the_committed_reference_runs_are_in_the_checkout():
+    """The tests below read them: committed data, so their absence is a failure, never a skip."""
+    assert [len(run_folders.load_runs(RESULTS / algo)) for algo in ("ddpg", "td3")] == [10, 10]
 
 
 def evaluations_up_to(run_dir: Path, step: int) -> list[float]:
@@ -94,8 +97,21 @@ def test_paired_t_matches_a_hand_computation() -> None:
     result = analysis.paired_t(arm, reference)
     assert result.n == 5 and result.mean == pytest.approx(d.mean()) and result.std == pytest.approx(d.std(ddof=1))
     assert result.t == pytest.approx(t_hand) and result.p == pytest.approx(2 * stats.t.sf(abs(t_hand), df=4))
-    assert result.t == pytest.approx(2.00, abs=0.005)  # the README's online-actor t at 300k
+    assert result.t == pytest.approx(2.00, abs=0.005)  # seeds 0-4's look at 300k (2.3's table of the looks)
     assert np.isnan(analysis.paired_t(reference + 10.0, reference).t)  # no spread: no t
+
+
+def test_the_readme_s_online_actor_t_is_the_ten_pairs_of_the_committed_runs() -> None:
+    """The README's rule result (TD3 online against target actor, ten seed pairs at 300,000 steps), computed from
+    results/ as notebook 03 computes it, to the digits the README prints."""
+    from hw4lib import notebook, protocol
+
+    reference = run_folders.load_runs(RESULTS / "td3")
+    (arm,) = [a for a in notebook.arms(reference, RESULTS, at_step=protocol.TOTAL_STEPS) if a.name == "td3-online"]
+    t = arm.paired()
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert t.n == 10 and f"+{t.mean:.1f} ± {t.std:.1f} (t = {t.t:.2f})" in readme.replace("\n  ", " ")
+    assert f"{t.t:.2f}" == "3.08"
 
 
 def test_performance_profile_is_monotone_one_below_zero_at_the_maximum() -> None:
@@ -136,7 +152,6 @@ def row(markdown: str, name: str) -> list[str]:
     return [cell.strip() for cell in line.strip("|").split(" | ")]
 
 
-@needs_results
 def test_run_scores_and_interval_table_on_the_committed_runs() -> None:
     runs = run_folders.load_runs(RESULTS / "td3")
     final, last_three = analysis.run_scores(runs, 300_000)
@@ -159,7 +174,6 @@ def test_run_scores_and_interval_table_on_the_committed_runs() -> None:
         analysis.improvements([("paired, wrong seeds", runs[:2], ddpg[1:3], True)], step=300_000)
 
 
-@needs_results
 def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(tmp_path, capsys) -> None:
     before = sorted(p.name for p in RESULTS.iterdir())
     assert main(["summary", str(RESULTS), "--at-step", "300000", "--figure", str(tmp_path / "f.png")]) == 0
@@ -191,7 +205,6 @@ def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(t
     assert sorted(p.name for p in RESULTS.iterdir()) == before  # nothing written into results/
 
 
-@needs_results
 def test_tables_latex_compiles_without_missing_characters(tmp_path) -> None:
     skip_without_xelatex()  # before loading the runs
     td3, ddpg = run_folders.load_runs(RESULTS / "td3"), run_folders.load_runs(RESULTS / "ddpg")

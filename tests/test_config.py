@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import pytest
@@ -45,5 +46,5 @@ def test_td3_extends_ddpg_and_round_trips():
     assert from_dict(TD3Config, to_dict(cfg)) == cfg
     with pytest.raises(ValueError, match="unknown DDPGConfig fields: noise_clip, policy_delay, target_noise"):
         from_dict(DDPGConfig, to_dict(cfg))
-    with pytest.raises(Exception):  # frozen
+    with pytest.raises(dataclasses.FrozenInstanceError, match="cannot assign to field 'gamma'"):  # frozen
         cfg.gamma = 0.5

@@ -128,3 +128,51 @@ def test_resume_flush_denormals_switches_it_for_the_rest_of_the_run(tmp_path):
     with pytest.raises(SystemExit) as exit_info:  # argparse's own refusal, one line like every other
         main(["resume", str(run_dir), "--flush-denormals", "maybe"])
     assert exit_info.value.code == 2
+
+
+RUN = Path(__file__).resolve().parents[1] / "results" / "td3" / "seed0"  # committed: read, never written
+BAD_VALUES = {  # verb's argv -> its one line
+    "evaluate --episodes 0": ["evaluate", str(RUN), "--episodes", "0"],
+    "evaluate --seed -1": ["evaluate", str(RUN), "--seed", "-1"],
+    "render --episodes -2": ["render", str(RUN), "--episodes", "-2"],
+    "render --seed -1": ["render", str(RUN), "--seed", "-1"],
+    "render --width 0": ["render", str(RUN), "--width", "0"],
+    "render --height -5": ["render", str(RUN), "--height", "-5"],
+    "render --fps 0": ["render", str(RUN), "--fps", "0"],
+    "sweep --workers 0": ["sweep", "sweeps/reported.toml", "--workers", "0"],
+    "sweep --seeds -1": ["sweep", "sweeps/reported.toml", "--seeds", "-1"],
+    "sweep --total-steps 0": ["sweep", "sweeps/reported.toml", "--total-steps", "0"],
+    "sweep --eval-every 0": ["sweep", "sweeps/reported.toml", "--eval-every", "0"],
+    "sweep --eval-episodes 0": ["sweep", "sweeps/reported.toml", "--eval-episodes", "0"],
+    "sweep --learning-starts -1": ["sweep", "sweeps/reported.toml", "--learning-starts", "-1"],
+}
+MESSAGES = {
+    "evaluate --episodes 0": "--episodes must be a positive integer, got 0",
+    "evaluate --seed -1": "--seed must be an integer >= 0 (a start state's seed), got -1",
+    "render --episodes -2": "--episodes must be a positive integer, got -2",
+    "render --seed -1": "--seed must be an integer >= 0 (a start state's seed), got -1",
+    "render --width 0": "--width must be positive, got 0",
+    "render --height -5": "--height must be positive, got -5",
+    "render --fps 0": "--fps must be positive, got 0.0",
+    "sweep --workers 0": "workers must be a positive integer, got 0",
+    "sweep --seeds -1": "'seeds' must hold integers >= 0, got [-1]",
+    "sweep --total-steps 0": "total_steps must be a positive integer, got 0",
+    "sweep --eval-every 0": "eval_every must be a positive integer, got 0",
+    "sweep --eval-episodes 0": "eval_episodes must be a positive integer, got 0",
+    "sweep --learning-starts -1": "learning_starts must be an integer >= 0, got -1",
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_VALUES))
+def test_a_bad_flag_value_of_evaluate_render_or_sweep_is_one_line_exit_2_nothing_written(case, tmp_path, capsys,
+                                                                                       monkeypatch):
+    from tests.helpers import folder_bytes
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])
+    before = folder_bytes(RUN)
+    argv = BAD_VALUES[case] + (["--out", str(tmp_path / "v.mp4")] if case.startswith("render") else []) + (
+        ["--root", str(tmp_path / "root"), "--no-progress"] if case.startswith("sweep") else [])
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and err.count("\n") == 1 and MESSAGES[case] in err, err
+    assert list(tmp_path.iterdir()) == [] and folder_bytes(RUN) == before

@@ -56,7 +56,7 @@ def test_every_figure_summary_draws_shows_each_legend_label_once(tmp_path, monke
 
     log = tmp_path / "legends.jsonl"
     monkeypatch.setattr(FigureCanvasBase, "print_figure", legend_probe.wrap(FigureCanvasBase.print_figure, log))
-    assert cli.main(["summary", "results", "--figure", str(tmp_path / "summary.png")]) in (0, None)
+    assert cli.main(["summary", "results", "--figure", str(tmp_path / "summary.png")]) == 0
     figures = legend_probe.read(log)
     assert len(figures) == 2 and all(figures)  # the curves and the performance profile
     assert not legend_probe.repeated(figures)

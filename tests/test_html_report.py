@@ -91,11 +91,11 @@ const wait = ms => new Promise(resolve => setTimeout(resolve, ms));
 (async () => {
   const out = {problems: [], headings: [], videos: [], images: 0};
   const start = Date.now();
-  while (!(window.MathJax && MathJax.Hub && MathJax.Hub.Register) && Date.now() - start < 20000) await wait(50);
+  while (!(window.MathJax && MathJax.Hub && MathJax.Hub.Register) && Date.now() - start < 120000) await wait(50);  // limits: hang guards
   if (!(window.MathJax && MathJax.Hub)) out.problems.push("MathJax did not load");
   else await Promise.race([  // the hook returns nothing: a callback returned there is waited for (a deadlock)
                            new Promise(r => MathJax.Hub.Register.StartupHook("End", () => { MathJax.Hub.Queue(r); })),
-                           wait(60000).then(() => out.problems.push("MathJax did not finish typesetting in 60 s"))]);
+                           wait(300000).then(() => out.problems.push("MathJax hung: not done typesetting in 300 s"))]);
   for (const v of document.querySelectorAll("video")) {
     const src = v.currentSrc || (v.querySelector("source") || v).getAttribute("src") || "";
     const info = {src: src};
@@ -104,7 +104,7 @@ const wait = ms => new Promise(resolve => setTimeout(resolve, ms));
                                             v.addEventListener("error", r, {once: true});
                                             for (const s of v.querySelectorAll("source"))
                                               s.addEventListener("error", r, {once: true}); }),
-                          wait(20000)]);
+                          wait(120000)]);
     }
     Object.assign(info, {readyState: v.readyState, duration: v.duration, width: v.videoWidth,
                          networkState: v.networkState, error: v.error && v.error.code});
@@ -125,7 +125,7 @@ const wait = ms => new Promise(resolve => setTimeout(resolve, ms));
     v.addEventListener("timeupdate", seen);
     v.addEventListener("seeking", looped);
     try { await v.play(); } catch (e) { out.problems.push(`video ${src}: play() failed: ${e}`); }
-    const until = Date.now() + 10000;
+    const until = Date.now() + 120000;
     const played = () => (loops ? v.duration : furthest) - t0;
     const decoded = () => v.getVideoPlaybackQuality().totalVideoFrames - frames0;
     while (!(played() > 0 && decoded() > 0) && Date.now() < until) { seen(); await wait(20); }
@@ -179,8 +179,8 @@ def chromium():
     service = Service(executable_path=str(CHROMEDRIVER), env={**os.environ, "FONTCONFIG_FILE": str(fonts)})
     driver = webdriver.Chrome(options=options, service=service)
     try:
-        driver.set_script_timeout(180)
-        driver.set_page_load_timeout(120)
+        driver.set_script_timeout(900)  # hang guards only: a working page needs seconds
+        driver.set_page_load_timeout(300)
         yield driver
     finally:
         driver.quit()

@@ -14,6 +14,7 @@ import pytest
 import torch
 
 from hw4lib import TD3Config, TrainConfig, load_agent, load_run, train
+from tests.helpers import require_module
 
 ENV_ID = "LunarLanderContinuous-v3"
 STEPS, WARM_UP, EVAL_EVERY, EVAL_EPISODES = 3000, 500, 1500, 2
@@ -21,7 +22,7 @@ STEPS, WARM_UP, EVAL_EVERY, EVAL_EPISODES = 3000, 500, 1500, 2
 
 @pytest.mark.slow
 def test_td3_trains_and_evaluates_on_lunar_lander_continuous(tmp_path):
-    pytest.importorskip("Box2D", reason="the box2d extra: pip install -e .[box2d]")
+    require_module("Box2D")  # requirements.txt pins the box2d extra
     run_dir = tmp_path / "lunar"
     train(TD3Config(hidden_sizes=(32, 32), batch_size=32, learning_starts=WARM_UP),
           TrainConfig(env_id=ENV_ID, total_steps=STEPS, eval_every=EVAL_EVERY, eval_episodes=EVAL_EPISODES),
@@ -58,7 +59,7 @@ def test_td3_notebook_on_lunar_lander_trains_there_and_skips_the_video():
     """HW4_ENV is the notebooks' env parameter: Hopper's runs in results/ do not apply, so the notebook trains a
     smoke run into build/notebook-runs/<env>/td3, shows its figures and tables, and says in one line that there
     is no video (MuJoCo envs only)."""
-    pytest.importorskip("Box2D", reason="the box2d extra: pip install -e .[box2d]")
+    require_module("Box2D")  # requirements.txt pins the box2d extra
     from tests.test_notebooks_hopper import NAMES, ROOT, execute, markdown, outputs, text
 
     nb, _ = execute(NAMES["td3"], {"HW4_ENV": ENV_ID, "HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": None,

@@ -25,7 +25,7 @@ def test_notebook_01_executes_with_figures_and_proofs(executed_notebooks) -> Non
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.output_type == "error"]
     n_png = sum("image/png" in o.get("data", {}) for o in outputs)
-    assert n_png >= 3, f"expected at least 3 figures, got {n_png}"
+    assert n_png == 6, f"expected the 6 figures of the numerical checks, got {n_png}"
     markdown = "".join(o["data"]["text/markdown"] for o in outputs if "text/markdown" in o.get("data", {}))
     for part in ("1(a)", "1(b)", "1(c)"):
         assert f"Problem {part}" in markdown, f"the proofs output lacks Problem {part}"

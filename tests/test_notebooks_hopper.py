@@ -65,7 +65,9 @@ def check_executed(nb: nbformat.NotebookNode, algo: str, ablations: int = 0, int
     outs = outputs(nb)
     assert not [o for o in outs if o["output_type"] == "error"]
     pngs = [o for o in outs if "image/png" in o.get("data", {})]
-    assert len(pngs) >= 3, f"expected two figures and a filmstrip, got {len(pngs)} PNG outputs"
+    # the training returns, the evaluations and the filmstrip; TD3: the performance profile, one per ablation
+    expected = 3 + (algo == "td3") * (1 + ablations)
+    assert len(pngs) == expected, f"expected {expected} PNG outputs, got {len(pngs)}"
     videos = [o for o in outs if "<video" in o.get("data", {}).get("text/html", "")]
     assert len(videos) == 1 and "image/png" in videos[0]["data"], "the video output must carry a PNG filmstrip too"
     (listing,) = [latex for o in outs if r"\begin{Verbatim}" in (latex := o.get("data", {}).get("text/latex", ""))]

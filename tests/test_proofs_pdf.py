@@ -14,10 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 BUILD = ROOT / "proofs" / "build.py"
 
 
-@pytest.mark.skipif(
-    shutil.which("pandoc") is None or shutil.which("xelatex") is None,
-    reason="pandoc/xelatex not installed (Debian packages pandoc, texlive-xetex); CI installs them",
-)
+@pytest.mark.needs("pandoc", "xelatex")  # Debian's pandoc and texlive-xetex: make system-deps
 def test_proofs_pdf_builds_with_headings_and_no_raw_math(tmp_path: Path) -> None:
     out = tmp_path / "proofs.pdf"
     result = subprocess.run([sys.executable, str(BUILD), "--out", str(out)], capture_output=True, text=True)

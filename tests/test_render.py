@@ -580,8 +580,8 @@ def test_notebook_output_has_video_for_jupyter_and_png_for_the_pdf(tmp_path):
 
     # What IPython's display() publishes, and what nbconvert's LaTeX exporter
     # keeps of it: the filmstrip, never the HTML.
-    nbformat = pytest.importorskip("nbformat")
-    nbconvert = pytest.importorskip("nbconvert")
+    import nbconvert
+    import nbformat
     from IPython.core.formatters import DisplayFormatter
 
     data, metadata = DisplayFormatter().format(video)

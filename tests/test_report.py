@@ -1,7 +1,6 @@
 """The submission build: report.toml handling, and the PDF itself checked with poppler's tools."""
 
 import re
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -11,8 +10,7 @@ from hw4lib.cli import main
 from hw4lib.report import build_report, read_settings
 
 ROOT = Path(__file__).resolve().parents[1]
-NEEDS_TEX = pytest.mark.skipif(shutil.which("xelatex") is None or shutil.which("pdftotext") is None,
-                               reason="needs xelatex and poppler-utils (make system-deps)")
+NEEDS_TEX = pytest.mark.needs("xelatex", "pdftotext")  # make system-deps
 
 
 def test_missing_settings_file_gives_placeholders(tmp_path):

@@ -95,7 +95,7 @@ def test_the_cli_summary_and_the_notebook_give_the_same_numbers_on_the_committed
     from hw4lib import analysis, cli, notebook, tables
     from hw4lib.runs import load_runs
 
-    assert cli.main(["summary", "results", "--at-step", "300000", "--figure", "build/test-summary.png"]) in (0, None)
+    assert cli.main(["summary", "results", "--at-step", "300000", "--figure", "build/test-summary.png"]) == 0
     printed = capsys.readouterr().out
     td3 = load_runs(protocol.ROOT / "results" / "td3")
     arms = notebook.arms(td3, protocol.ROOT / "results", at_step=300_000)  # notebook 03's appendix path
@@ -198,9 +198,9 @@ def _peer_folders():
                   if RunFolder(p).started() and RunFolder(p).metadata().get("status") == "complete")
 
 
-@pytest.mark.skipif(not _peer_folders(), reason="no complete peer run committed yet")
 def test_a_peer_folder_reads_through_summary_and_the_analysis_like_any_group(capsys):
     """Stable-Baselines3's TD3 (benchmarks/peer_sb3_td3.py) wrote these; nothing here needs SB3."""
+    assert len(_peer_folders()) == 10, "results/peers/sb3-td3 must hold the ten committed complete peer runs"
     from hw4lib import analysis, cli, notebook, tables
     from hw4lib.envs import make_env
     from hw4lib.rollout import evaluate, evaluation_seeds, numerics

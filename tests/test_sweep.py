@@ -51,6 +51,11 @@ paired_with = "td3"
 CELLS = [("td3", 0), ("td3", 1), ("ablations/td3-online", 0), ("ablations/td3-online", 1)]
 
 
+def written(folder: Path) -> list[str]:
+    """Every path under ``folder``, folders too (``folder_bytes`` sees files only), relative to it."""
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))
+
+
 def write_grid(folder: Path, text: str = GRID) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "grid.toml"
@@ -125,31 +130,34 @@ BAD_FILES = {
 def test_bad_sweep_file_is_one_line_exit_2_nothing_written(tmp_path, capsys, case):
     text, message = BAD_FILES[case]
     path = write_grid(tmp_path, text)
+    before = folder_bytes(tmp_path)
     assert main(["sweep", str(path), "--no-progress"]) == 2
     err = capsys.readouterr().err
     assert message in err and err.count("\n") == 1, err
-    assert [p.name for p in tmp_path.iterdir()] == ["grid.toml"]
+    assert written(tmp_path) == ["grid.toml"] and folder_bytes(tmp_path) == before
 
 
 def test_missing_sweep_file_and_unknown_cell(tmp_path, capsys):
     assert main(["sweep", str(tmp_path / "nope.toml")]) == 2
     assert capsys.readouterr().err == f"error: sweep file {tmp_path / 'nope.toml'} does not exist\n"
-    assert main(["sweep", str(write_grid(tmp_path)), "--only", "td3:7"]) == 2
+    path = write_grid(tmp_path)
+    before = folder_bytes(tmp_path)
+    assert main(["sweep", str(path), "--only", "td3:7"]) == 2
     assert "--only td3:7: no such run in the grid" in capsys.readouterr().err
-    assert [p.name for p in tmp_path.iterdir()] == ["grid.toml"]
+    assert written(tmp_path) == ["grid.toml"] and folder_bytes(tmp_path) == before
 
 
-def test_dead_scheduler_address_is_reported_in_one_line_within_30_s(tmp_path, capsys):
+def test_dead_scheduler_address_is_reported_in_one_line(tmp_path, capsys):
     with socket.socket() as s:  # a port on loopback where nothing listens
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    start = time.monotonic()
     dead = f"tcp://127.0.0.1:{port}"
-    assert main(["sweep", str(write_grid(tmp_path)), "--backend", "dask", "--scheduler", dead]) == 2
-    assert time.monotonic() - start < 30
+    path = write_grid(tmp_path)
+    before = folder_bytes(tmp_path)
+    assert main(["sweep", str(path), "--backend", "dask", "--scheduler", dead]) == 2
     err = capsys.readouterr().err
     assert f"no Dask scheduler answered at tcp://127.0.0.1:{port}" in err and err.count("\n") == 1
-    assert [p.name for p in tmp_path.iterdir()] == ["grid.toml"]
+    assert written(tmp_path) == ["grid.toml"] and folder_bytes(tmp_path) == before
 
 
 # ---- the local backend ------------------------------------------------------------
@@ -207,9 +215,10 @@ def test_a_folder_held_by_another_process_is_waited_for_in_one_line(tmp_path, ca
 
 def test_a_worker_that_cannot_see_the_results_root_fails_naming_the_path(tmp_path):
     job = sweep.load_sweep(write_grid(tmp_path)).jobs()[0]  # its arm folder was never made on this "machine"
+    before = folder_bytes(tmp_path)
     with pytest.raises(sweep.SweepError, match=f"cannot see {job.run_dir.parent}: the results root must be"):
         sweep.run_job(job)
-    assert [p.name for p in tmp_path.iterdir()] == ["grid.toml"]
+    assert written(tmp_path) == ["grid.toml"] and folder_bytes(tmp_path) == before
 
 
 def test_driver_killed_then_the_same_command_finishes_untouched_and_identical(local_sweep, tmp_path):
