@@ -430,6 +430,11 @@ def peer_groups(runs: list, source: Path, step: int) -> dict[str, list]:
     return {name: group for name, group in peer.items() if group}
 
 
+def peer_settings(recorded: dict) -> dict:
+    """A peer run's recorded settings (its config.json's ``peer`` section) but its seed: what its runs share."""
+    return {**recorded, "arguments": {k: v for k, v in recorded.get("arguments", {}).items() if k != "seed"}}
+
+
 def ablations_compared(runs: list, source: Path, steps: tuple[int, ...]) -> list[analysis.Ablation]:
     """Every arm beside ``runs`` against them at each of ``steps`` it reached; an arm that reached none of them
     (still training, or a short run) at the steps all its seeds reached."""
