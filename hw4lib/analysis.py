@@ -223,11 +223,21 @@ def window_mean(run: Run, last_step: int, evaluations: int = 3) -> float:
     return float(np.mean(ev[-evaluations:]))
 
 
+def reached(run: Run, step: int | None) -> bool:
+    """Whether ``run`` has trained to env step ``step`` (None: any run has)."""
+    return step is None or trained_so_far(run).steps >= step
+
+
+def group_step(runs: Sequence[Run], step: int | None = None) -> int:
+    """The step a group is shown at: ``step``, else the steps its longest run trained."""
+    return step or max(trained_so_far(run).steps for run in runs)
+
+
 def runs_at(runs: Sequence[Run], step: int | None) -> list[Run]:
     """The runs that reached ``step``, as they stood there (None: the runs as they are), those without an
     evaluation left out: an estimate at a step leaves out a run still short of it (one seed at 30k would
     pull a 300k IQM down); ``n`` in the tables says how many."""
-    cut = runs if step is None else [up_to(run, step) for run in runs if trained_so_far(run).steps >= step]
+    cut = runs if step is None else [up_to(run, step) for run in runs if reached(run, step)]
     return [run for run in cut if len(run.evaluations["step"])]
 
 
@@ -264,11 +274,11 @@ def results_table(runs: Sequence[Run], threshold: float | None = GOAL, *, step: 
     require_runs(runs)
     rows: list[dict[str, Any]] = []
     for run in runs:
-        short = step is not None and trained_so_far(run).steps < step
+        short = not reached(run, step)
         run = up_to(run, step) if step is not None and not short else run
         ev, returns = run.evaluations, np.asarray(run.episodes["return"], dtype=float)
         means = np.asarray(ev["mean_return"], dtype=float)
-        reached = np.flatnonzero(means >= threshold) if threshold is not None else np.array([], dtype=int)
+        above = np.flatnonzero(means >= threshold) if threshold is not None else np.array([], dtype=int)
         best = int(np.argmax(means)) if len(means) else None
         total_steps, wall = trained_so_far(run)
         rows.append({"seed": run.train_config.seed, "algo": run.algo, "threshold": threshold,
@@ -277,9 +287,9 @@ def results_table(runs: Sequence[Run], threshold: float | None = GOAL, *, step: 
                      "best_return": float(means[best]) if best is not None else None,
                      "best_step": int(ev["step"][best]) if best is not None else None,
                      "training_return": float(returns[-last_episodes:].mean()) if len(returns) else None,
-                     "reached": bool(len(reached)),
-                     "steps_to_threshold": int(ev["step"][reached[0]]) if len(reached) else None,
-                     "time_to_threshold": float(ev["wall_time"][reached[0]]) if len(reached) else None,
+                     "reached": bool(len(above)),
+                     "steps_to_threshold": int(ev["step"][above[0]]) if len(above) else None,
+                     "time_to_threshold": float(ev["wall_time"][above[0]]) if len(above) else None,
                      "total_steps": total_steps, "wall_time": wall, "budget": run.train_config.total_steps,
                      "status": run.status, "short": short})
     counted = [r for r in rows if not r["short"]]
@@ -359,12 +369,9 @@ def ablation(name: str, arm_runs: Sequence[Run], reference: Sequence[Run], at_st
     """``arm_runs`` against ``reference`` at the steps all the arm's seeds have reached, or at ``at_step`` on
     the seeds of both that reached it. Seeds without a reference run or an evaluation yet are left out, so
     the comparison stays paired; None when no seed is left."""
-    def reached(run: Run) -> bool:
-        return at_step is None or trained_so_far(run).steps >= at_step
-
-    by_seed = {run.train_config.seed: run for run in reference if reached(run)}
+    by_seed = {run.train_config.seed: run for run in reference if reached(run, at_step)}
     arm = [run for run in arm_runs if run.train_config.seed in by_seed and len(run.evaluations["step"])
-           and reached(run)]
+           and reached(run, at_step)]
     if not arm:
         return None
     budget = at_step if at_step is not None else min(trained_so_far(run).steps for run in arm)
@@ -426,8 +433,7 @@ def interval_estimates(groups: Mapping[str, Sequence[Run]], step: int | None = N
     for name, runs in groups.items():
         cut = runs_at(runs, step)
         scores = run_scores(cut)
-        short = tuple((run.train_config.seed, trained_so_far(run).steps) for run in runs
-                      if step is not None and trained_so_far(run).steps < step)
+        short = tuple((run.train_config.seed, trained_so_far(run).steps) for run in runs if not reached(run, step))
         found.append(GroupEstimates(name, _last_steps(cut), len(scores[0]), {
             score: {label: estimate(values, stat) for label, stat in (("IQM", iqm), ("mean", np.mean))}
             for score, values in zip(SCORE_NAMES, scores)}, step, short))
@@ -497,17 +503,13 @@ def summary(groups: Mapping[str, Sequence[Run]], pairs: Sequence[tuple[str, str]
     paired = [(arm, ref) for arm, ref in pairs if arm in groups and ref in groups]
     arms = [a for a in (ablation(arm, groups[arm], groups[ref], step, ref) for arm, ref in paired) if a]
 
-    def budget(runs: Sequence[Run]) -> int:
-        return step or max(trained_so_far(run).steps for run in runs)
-
     pair_names = {arm for arm, _ in paired}  # an arm with no seed to compare yet is left out, as are empty groups
-    shown = {name: cut for name, runs in groups.items() if name not in pair_names
-             and (cut := runs_at(runs, budget(runs)))}
-    estimates = [interval_estimates({name: groups[name]}, budget(groups[name]))[0] for name in shown]
-    shown.update({a.name: a.arm for a in arms})
+    estimates = [g for name, runs in groups.items() if name not in pair_names
+                 for g in interval_estimates({name: runs}, group_step(runs, step)) if g.n]
     estimates += interval_estimates({a.name: a.arm for a in arms})  # each cut at the steps all its seeds reached
+    shown = {g.name for g in estimates}
     asked = [(x, y) for x, y in versus if x in shown and y in shown]
-    common = min((budget(groups[n]) for pair in asked for n in pair), default=None)  # one budget for both sides
+    common = min((group_step(groups[n], step) for pair in asked for n in pair), default=None)  # one for both sides
     comparisons = improvements([(f"{x} over {y}", runs_at(groups[x], common), runs_at(groups[y], common), False)
                                 for x, y in asked])
     comparisons += improvements([(f"{a.name} over {a.reference_name}", a.arm, a.reference, True) for a in arms])

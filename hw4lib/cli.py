@@ -340,7 +340,7 @@ def _print_groupings(root: Path, by_settings: list) -> None:
 def _print_tables(args: argparse.Namespace, groups: dict, result) -> None:
     """Each group's per-seed table, the ablations, the interval estimates and the probabilities of improvement."""
     for name, group_runs in groups.items():  # at the step of the group's interval estimates
-        step = args.at_step or max(runs.trained_so_far(run).steps for run in group_runs)
+        step = analysis.group_step(group_runs, args.at_step)
         threshold = protocol.goal_for(group_runs[0].train_config.env_id) if args.threshold is None else args.threshold
         print(f"### {name} ({tables.count(len(group_runs), 'seed')}, at step {step:,})\n")
         print(f"{tables.display_table(analysis.results_table(group_runs, threshold=threshold, step=step))}\n")
