@@ -371,7 +371,7 @@ def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:
     film = [f"{best.algo.upper()} seed {best.train_config.seed}, the best final evaluation: "
             f"{last['mean_return'][-1]:.1f} at step {int(last['step'][-1]):,}; its first evaluation episode "
             f"returned {last['returns'][-1][0]:.1f}."]
-    if best.status != "complete":
+    if best.status != "complete" and setup.mujoco and setup.backend is not None:  # only beside a video
         film.append(f"The run is {'still training' if best.status == 'running' else 'stopped, not complete'}: the "
                     f"video shows its last checkpoint (step {int(best.metadata.get('step', 0)):,}), not the weights "
                     f"of that evaluation.")

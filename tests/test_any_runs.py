@@ -157,6 +157,9 @@ def test_every_sentence_of_a_mixed_folder_holds_for_every_run(mixed_runs, mixed_
     assert (f"The runs shown are not the committed reference runs: 4 runs of DDPG and TD3 trained in "
             f"`{mixed_runs.resolve()}`") in ddpg
     assert "budget switch" not in ddpg and "HW4_TRAIN_STEPS" not in ddpg
+    # the best TD3 run is the stopped one, and MountainCar is not filmed: no sentence about a video
+    assert "TD3 seed 2, the best final evaluation" in mixed_notebooks["td3"]
+    assert not any("the video shows" in text for text in mixed_notebooks.values())
 
 
 HOPPER_FACTS = [r"(?<![\d.,])1,?500(?![\d])", r"(?<![\d.,])2,?500(?![\d])", "Hopper", "TD3 paper reports",
