@@ -14,8 +14,10 @@ KILL_POINT is where the process dies, the N-th time it gets there:
   sigterm-episode   SIGTERM right after a training episode's CSV row is appended: in the episode's last step
   sigterm-progress  SIGTERM right after a periodic checkpoint's metadata.json says "running"
 
-KILL_DRIVER_CHECKPOINT_EVERY in the environment replaces the run's checkpoint_every (200). A train or resume
-stopped by Ctrl-C exits 130, by SIGTERM 143, as the CLI does.
+KILL_DRIVER_CHECKPOINT_EVERY in the environment replaces the run's checkpoint_every (200), KILL_DRIVER_ALGO the
+algorithm (td3; ddpg: DDPGConfig with the same settings) and KILL_DRIVER_ENV the env (Pendulum-v1; Hopper-v5 for a
+MuJoCo env, whose episodes end when the hopper falls). A train or resume stopped by Ctrl-C exits 130, by SIGTERM
+143, as the CLI does.
 """
 
 import os
@@ -27,10 +29,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import hw4lib.runs as runs  # noqa: E402
 import hw4lib.training as training  # noqa: E402
-from hw4lib import TD3Config, TrainConfig  # noqa: E402
+from hw4lib import TrainConfig  # noqa: E402
+from hw4lib.config import AGENT_CONFIGS  # noqa: E402
 
-AGENT = TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=150)
-TRAIN = TrainConfig(env_id="Pendulum-v1", total_steps=1400, eval_every=300, eval_episodes=1,
+AGENT = AGENT_CONFIGS[os.environ.get("KILL_DRIVER_ALGO", "td3")](hidden_sizes=(16, 16), batch_size=16,
+                                                                  learning_starts=150)
+TRAIN = TrainConfig(env_id=os.environ.get("KILL_DRIVER_ENV", "Pendulum-v1"), total_steps=1400, eval_every=300,
+                    eval_episodes=1,
                     checkpoint_every=int(os.environ.get("KILL_DRIVER_CHECKPOINT_EVERY", 200)))
 
 

@@ -28,11 +28,10 @@ import pytest
 from hw4lib import runs, sweep, train
 from hw4lib.cli import main
 from hw4lib.errors import PROG
-from tests.helpers import dask_scheduler_command, dask_worker_command, folder_bytes, unavailable
+from tests.helpers import assert_same_run, dask_scheduler_command, dask_worker_command, folder_bytes, unavailable
 from tests.netns import Hosts, listening, why_not
 from tests.test_sigterm import TINY_CONFIGS, assert_stopped_at, started as running
-from tests.test_sweep import CELLS, DASK, GRID, NO_PROFILER, assert_identical, csv_rows, metadata, wait_for, \
-    write_grid
+from tests.test_sweep import CELLS, DASK, GRID, NO_PROFILER, assert_identical, metadata, wait_for, write_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 TOTAL = 1600  # GRID's: 8 episodes of 200 steps, a checkpoint at each end
@@ -386,8 +385,7 @@ def test_torn_checkpoints_and_csvs_are_recovered_or_refused_in_one_line_never_a_
     for run_dir in (td3_0, td3_1, online_1):  # continued from a checkpoint, each ending as the reference's run
         first, then = from_steps(run_dir)
         assert runs.RunFolder(run_dir).is_complete(TOTAL) and first == 0 < then, (run_dir, from_steps(run_dir))
-        for name in (runs.EPISODES, runs.EVALUATIONS):
-            assert csv_rows(run_dir / name) == csv_rows(local_sweep / run_dir.relative_to(out) / name), run_dir
+        assert_same_run(run_dir, local_sweep / run_dir.relative_to(out))
     assert from_steps(td3_0)[1] == from_steps(online_1)[1] - 200  # td3 seed 0 from the checkpoint before the torn one
 
 

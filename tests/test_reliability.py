@@ -57,6 +57,32 @@ def test_sigkill_then_resume_equals_uninterrupted(tmp_path, straight, point, n):
     assert_same_run(straight, run_dir)
 
 
+DDPG_HOPPER = {"KILL_DRIVER_ALGO": "ddpg", "KILL_DRIVER_ENV": "Hopper-v5"}  # DDPG, and a MuJoCo env
+
+
+@pytest.fixture(scope="module")
+def straight_ddpg_hopper(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("straight-ddpg-hopper") / "run"
+    out = drive(run_dir, "train", env=DDPG_HOPPER)
+    assert out.returncode == 0, out.stderr
+    return run_dir
+
+
+@pytest.mark.parametrize("point, n", [("evaluation", 3), ("checkpoint-write", 2)],
+                         ids=["evaluation-3", "checkpoint-write-2"])
+def test_sigkill_then_resume_equals_uninterrupted_for_ddpg_on_a_mujoco_env(tmp_path, straight_ddpg_hopper, point, n):
+    """The kill-and-resume promise is the loop's and the checkpoint's, not TD3's or Pendulum's: DDPG on Hopper-v5
+    (MuJoCo's simulator state restored by its seeded reset, episodes of every length) ends as the run never
+    stopped, CSVs and final weights."""
+    run_dir = tmp_path / "run"
+    out = drive(run_dir, "train", point, n, env=DDPG_HOPPER)
+    assert out.returncode == -9, (out.returncode, out.stderr)  # really killed
+    assert json.loads((run_dir / "config.json").read_text())["algo"] == "ddpg"
+    out = drive(run_dir, "resume", env=DDPG_HOPPER)
+    assert out.returncode == 0, out.stderr
+    assert_same_run(straight_ddpg_hopper, run_dir)
+
+
 # checkpoints every 600 steps (episodes are 200): Ctrl-C at the evaluation of step 900, mid-episode 5,
 # stops at its end, step 1000, which no periodic checkpoint (600, 1200) falls on
 SPARSE = {"KILL_DRIVER_CHECKPOINT_EVERY": "600"}

@@ -4,7 +4,6 @@
 ended by its PID (its whole process group) when the test ends, pass or fail.
 """
 
-import csv
 import json
 import os
 import shutil
@@ -20,7 +19,7 @@ import pytest
 
 from hw4lib import grouping, runs, sweep
 from hw4lib.cli import main
-from tests.helpers import dask_scheduler_command, dask_worker_command, folder_bytes, stop_group
+from tests.helpers import assert_same_run, dask_scheduler_command, dask_worker_command, folder_bytes, stop_group
 
 ROOT = Path(__file__).resolve().parents[1]
 DASK = Path(sys.executable).parent / "dask"
@@ -63,17 +62,10 @@ def write_grid(folder: Path, text: str = GRID) -> Path:
     return path
 
 
-def csv_rows(path: Path) -> list[list[str]]:
-    rows = list(csv.reader(open(path)))
-    cut = rows[0].index("wall_time")
-    return [r[:cut] + r[cut + 1:] for r in rows]
-
-
 def assert_identical(root: Path, reference: Path) -> None:
+    """Every cell of the grid under ``root`` is the reference's run: its CSVs (but wall time) and final weights."""
     for arm, seed in CELLS:
-        for name in (runs.EPISODES, runs.EVALUATIONS):
-            got, want = root / arm / f"seed{seed}" / name, reference / arm / f"seed{seed}" / name
-            assert csv_rows(got) == csv_rows(want), f"{arm} seed {seed}: {name} differs"
+        assert_same_run(root / arm / f"seed{seed}", reference / arm / f"seed{seed}")
 
 
 def metadata(run_dir: Path) -> dict:
@@ -185,8 +177,7 @@ def test_sweep_runs_are_identical_to_train_alone(local_sweep, tmp_path):
         train(TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=100, behavior_actor="target"),
               TrainConfig(env_id="Pendulum-v1", total_steps=1600, seed=seed, checkpoint_every=200, eval_every=400,
                           eval_episodes=1), tmp_path / f"seed{seed}", progress=False)
-        for name in (runs.EPISODES, runs.EVALUATIONS):
-            assert csv_rows(tmp_path / f"seed{seed}" / name) == csv_rows(local_sweep / "td3" / f"seed{seed}" / name)
+        assert_same_run(tmp_path / f"seed{seed}", local_sweep / "td3" / f"seed{seed}")
 
 
 def test_a_folder_held_by_another_process_is_waited_for_in_one_line(tmp_path, capsys):
