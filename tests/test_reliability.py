@@ -27,12 +27,17 @@ def drive(run_dir, mode, *kill, env=None):
                           capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
 
 
-@pytest.fixture(scope="module")
-def straight(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("straight") / "run"
-    out = drive(run_dir, "train")
+def trained_straight(tmp_path_factory, name: str, env: dict | None = None) -> Path:
+    """A run of the driver trained without a stop: the reference a stopped and resumed run must equal."""
+    run_dir = tmp_path_factory.mktemp(name) / "run"
+    out = drive(run_dir, "train", env=env)
     assert out.returncode == 0, out.stderr
     return run_dir
+
+
+@pytest.fixture(scope="module")
+def straight(tmp_path_factory):
+    return trained_straight(tmp_path_factory, "straight")
 
 
 KILLS = [
@@ -62,10 +67,7 @@ DDPG_HOPPER = {"KILL_DRIVER_ALGO": "ddpg", "KILL_DRIVER_ENV": "Hopper-v5"}  # DD
 
 @pytest.fixture(scope="module")
 def straight_ddpg_hopper(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("straight-ddpg-hopper") / "run"
-    out = drive(run_dir, "train", env=DDPG_HOPPER)
-    assert out.returncode == 0, out.stderr
-    return run_dir
+    return trained_straight(tmp_path_factory, "straight-ddpg-hopper", DDPG_HOPPER)
 
 
 @pytest.mark.parametrize("point, n", [("evaluation", 3), ("checkpoint-write", 2)],
@@ -91,10 +93,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def straight_sparse(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("straight-sparse") / "run"
-    out = drive(run_dir, "train", env=SPARSE)
-    assert out.returncode == 0, out.stderr
-    return run_dir
+    return trained_straight(tmp_path_factory, "straight-sparse", SPARSE)
 
 
 def cli_resume(run_dir):
