@@ -12,10 +12,12 @@ TEX_PACKAGES := pandoc texlive-xetex texlive-fonts-recommended texlive-plain-gen
 WEB_PACKAGES := libjs-mathjax chromium chromium-driver
 NET_PACKAGES := iproute2
 
-.PHONY: help venv test system-deps proofs report train bench bench-peers clean-venv
+.PHONY: help venv test check system-deps proofs report train bench bench-peers clean-venv
 
 help:
 	@echo "make test         set up .venv from requirements.txt if needed, then run the test suite"
+	@echo "make check        the quick loop: the tests that execute no notebook, make no hosts or disk of their"
+	@echo "                  own (root) and drive no browser (pytest -m, the marks of tests/conftest.py)"
 	@echo "make system-deps  apt-get install the GL, TeX, MathJax, Chromium and iproute2 packages (needs root or sudo)"
 	@echo "make proofs       build build/proofs.pdf from proofs/problem1.md"
 	@echo "make report       set up everything, execute the notebooks, write build/hw4_report.pdf + build/hw4_submission.py"
@@ -43,8 +45,13 @@ $(STAMP): requirements.txt pyproject.toml
 
 venv: $(STAMP)
 
+# One pytest worker per core (pytest-xdist), each test file's tests in one worker, one after another: they share
+# its module's fixtures, and test_faults.py's root tests the machine's namespaces.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --dist loadfile
+
+check: $(STAMP)
+	$(PY) -m pytest -q -n auto --dist loadfile -m "not notebook and not root and not browser and not slow"
 
 # Installs only what is missing; as root or with sudo, else prints the command to run.
 system-deps:

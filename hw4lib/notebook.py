@@ -6,7 +6,8 @@ fact of the runs shown is in ``sentences``.
 Environment variables, read here and nowhere else: ``HW4_ENV`` (default Hopper-v5), ``HW4_RESULTS``
 (default the checkout's ``results/``; ``make report RUNS=DIR`` sets it), ``HW4_TRAIN_STEPS``,
 ``HW4_TRAIN_SEEDS`` and ``HW4_LEARNING_STARTS`` (train here instead of loading, with the settings of
-``sweeps/reported.toml``; runs go to ``build/notebook-runs``; see ``own_budget``).
+``sweeps/reported.toml``; see ``own_budget``) and ``HW4_BUILD`` (where those runs and the videos go: its
+``notebook-runs/`` and ``videos/``; default the checkout's ``build/``; ``report --out-dir`` sets it).
 """
 
 from __future__ import annotations
@@ -245,6 +246,11 @@ def results_folder() -> Path:
     return Path(os.environ.get("HW4_RESULTS", "").strip() or RESULTS).resolve()
 
 
+def build_folder() -> Path:
+    """Where the notebooks write: the runs they train (``notebook-runs/``) and their videos (``videos/``)."""
+    return Path(os.environ.get("HW4_BUILD", "").strip() or ROOT / "build").resolve()
+
+
 def check_runs_folder(runs: Path, env_id: str | None = None) -> None:
     """Refuse, in one line naming what is missing and the command that makes it, a folder of runs that cannot make
     the handout's PDF: no runs at all, runs of one algorithm only (2.2 shows DDPG, 2.3 TD3), runs of more than
@@ -290,7 +296,7 @@ def load_or_train(algo: str, env_id: str, other: str | None = None) -> Runs:
     set the reported group's settings (``sweeps/reported.toml``) trained here on the budget of ``own_budget``;
     neither: a ``UsageError`` saying how to get them. ``run_listing`` shows which runs it found."""
     results = results_folder()
-    here = ROOT / "build" / "notebook-runs"
+    here = build_folder() / "notebook-runs"
     here = here if env_id == ENV_ID else here / env_id.replace(":", "_").replace("/", "_")
     budget = own_budget()
     found = [] if budget else load_runs(results / algo)
@@ -382,7 +388,7 @@ def film_best(runs: list, setup: Setup, size: int = 360) -> dict | None:
     display(Markdown(" ".join(film)))
     if not setup.mujoco or setup.backend is None:
         return None
-    out = ROOT / "build" / "videos" / f"{best.algo}-seed{best.train_config.seed}.mp4"
+    out = build_folder() / "videos" / f"{best.algo}-seed{best.train_config.seed}.mp4"
     result = render.render_run(best.run_dir, out, width=size, height=size)[0]
     display(Markdown(f"The filmed episode, from the same start state: return {result['return']:.1f} over "
                      f"{result['length']} steps."))

@@ -294,7 +294,8 @@ def build_report(out_dir: str | Path = ROOT / "build", settings_path: str | Path
             if progress:
                 print(f"executing {name} ...", file=sys.stderr, flush=True)
             t0 = time.perf_counter()
-            nb = execute_notebook(source, target, environ={} if runs is None else {"HW4_RESULTS": str(runs)})
+            nb = execute_notebook(source, target, environ={"HW4_BUILD": str(out_dir.resolve()),
+                                                           **({} if runs is None else {"HW4_RESULTS": str(runs)})})
             seconds = time.perf_counter() - t0
             nb.metadata["hw4lib"] = {"executed": datetime.datetime.now().isoformat(timespec="seconds"),
                                      "execution_seconds": round(seconds, 1), "build_log": build_log(nb)}

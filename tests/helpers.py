@@ -1,6 +1,6 @@
 """What several test files share, written once: the environment patched
-for a block, a process group ended by its PID, the command lines of a loopback Dask cluster, two runs
-checked to be the same run, and a LaTeX document compiled with xelatex."""
+for a block, a process group ended by its PID, the command lines of a loopback Dask cluster, the kill
+driver's runs, two runs checked to be the same run, and a LaTeX document compiled with xelatex."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import os
 import shutil
 import signal
 import subprocess
+import sys
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
@@ -63,6 +64,23 @@ def dask_worker_command(dask: Path, address: str, name: str, host: str = "127.0.
 
 
 # ---- runs ----------------------------------------------------------------------------
+KILL_DRIVER = Path(__file__).with_name("kill_driver.py")
+
+
+def drive(run_dir: Path, mode: str, *kill, env: Mapping[str, str] | None = None) -> subprocess.CompletedProcess:
+    """``tests/kill_driver.py RUN_DIR train|resume [KILL_POINT N]`` in a process of its own, ``env`` added."""
+    return subprocess.run([sys.executable, str(KILL_DRIVER), str(run_dir), mode, *map(str, kill)],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
+
+
+def trained_straight(tmp_path_factory, name: str, env: Mapping[str, str] | None = None) -> Path:
+    """A run of the driver trained without a stop: the reference a stopped and resumed run must equal."""
+    run_dir = tmp_path_factory.mktemp(name) / "run"
+    out = drive(run_dir, "train", env=env)
+    assert out.returncode == 0, out.stderr
+    return run_dir
+
+
 def deterministic_rows(path: Path) -> list[dict[str, str]]:
     """A run CSV without its wall-clock column."""
     with open(path, newline="") as f:

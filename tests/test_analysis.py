@@ -18,7 +18,6 @@ from scipy import stats  # noqa: E402
 
 from hw4lib import analysis, plotting, tables  # noqa: E402
 from hw4lib import runs as run_folders  # noqa: E402
-from hw4lib.cli import main  # noqa: E402
 from tests.helpers import assert_latex_compiles, skip_without_xelatex  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
@@ -174,10 +173,9 @@ def test_run_scores_and_interval_table_on_the_committed_runs() -> None:
         analysis.improvements([("paired, wrong seeds", runs[:2], ddpg[1:3], True)], step=300_000)
 
 
-def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(tmp_path, capsys) -> None:
-    before = sorted(p.name for p in RESULTS.iterdir())
-    assert main(["summary", str(RESULTS), "--at-step", "300000", "--figure", str(tmp_path / "f.png")]) == 0
-    out = capsys.readouterr().out
+def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(summary_results) -> None:
+    assert summary_results.code == 0
+    out = summary_results.out
     head, new = out.split("### Interval estimates over runs (at step 300,000; runs short of it left out)\n")
     assert "### td3 (" in head and "Ablation td3-online" in head  # the per-seed tables are still there, first
     scores = {}  # from the CSVs: final and last-three score at 300k of every seed folder with an evaluation by then
@@ -200,9 +198,12 @@ def test_summary_prints_interval_and_improvement_tables_and_writes_the_profile(t
     assert online[2] == f"{len(d)} / {len(d)}" and online[6].startswith(f"{d.mean():+.1f} ± {d.std(ddof=1):.1f}")
     assert f"(t = {t:.2f}, p = " in online[6]
     assert "td3-learning-starts-0" not in new  # it stopped at 100k
-    assert out.rstrip().endswith(f"performance profile: {tmp_path / 'f_profile.png'}")
-    assert (tmp_path / "f.png").stat().st_size > 0 and (tmp_path / "f_profile.png").stat().st_size > 0
-    assert sorted(p.name for p in RESULTS.iterdir()) == before  # nothing written into results/
+    # the figures at the default path, relative to where it ran; nothing written into results/
+    assert out.rstrip().endswith("figure: build/summary/results.png\nperformance profile: "
+                                 "build/summary/results_profile.png")
+    figures = summary_results.folder / "build" / "summary"
+    assert (figures / "results.png").stat().st_size > 0 and (figures / "results_profile.png").stat().st_size > 0
+    assert summary_results.status_after == summary_results.status_before
 
 
 def test_tables_latex_compiles_without_missing_characters(tmp_path) -> None:

@@ -20,7 +20,6 @@ from hw4lib.training import TrainingStopped
 ENV = "MountainCarContinuous-v0"
 SMALL = ["--total-steps", "300", "--learning-starts", "100", "--eval-every", "300", "--eval-episodes", "1",
          "--hidden-sizes", "8", "8", "--batch-size", "8", "--no-progress", "--tensorboard", "off"]
-NOTEBOOK_RUNS = protocol.ROOT / "build" / "notebook-runs"
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +34,7 @@ def td3_runs(tmp_path_factory) -> Path:
 
 def built(tmp_path: Path) -> list[Path]:
     """What a refused report left: its output folder, and any run the notebooks would have trained."""
-    return [p for p in (tmp_path / "build", NOTEBOOK_RUNS / ENV) if p.exists()]
+    return [p for p in (tmp_path / "build", *notebook.build_folder().iterdir()) if p.exists()]
 
 
 def refused(argv: list[str], capsys) -> str:
@@ -46,6 +45,7 @@ def refused(argv: list[str], capsys) -> str:
     return err[0]
 
 
+@pytest.mark.slow
 def test_a_folder_with_one_algorithm_is_refused_before_anything_trains(td3_runs, tmp_path, capsys, monkeypatch):
     line = refused(["report", "--runs", str(td3_runs), "--out-dir", str(tmp_path / "build")], capsys)
     assert "TD3 runs but no DDPG runs" in line and str(td3_runs / "ddpg") in line, line

@@ -118,6 +118,7 @@ def listed_verbs(help_text: str) -> list[str]:
     return re.findall(r"^    ([a-z]+)\b", help_text, flags=re.MULTILINE)  # argparse's subcommand lines
 
 
+@pytest.mark.slow
 def test_every_verb_of_the_help_works_from_the_file_alone(alone):
     from hw4lib import render
 
@@ -158,6 +159,7 @@ def test_every_verb_of_the_help_works_from_the_file_alone(alone):
         assert out.returncode == 1 and out.stderr.startswith("error: ") and out.stderr.count("\n") == 1, out.stderr
 
 
+@pytest.mark.slow
 def test_report_is_refused_by_a_file_that_names_itself_renamed(tmp_path):
     """`report` (the PDF needs the notebooks) is no verb of the file: one line naming the file, as it was saved."""
     script = write_bundle(tmp_path / "smith_hw4.py")

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from hw4lib import cli, machine, render, report, sweep, training
+from hw4lib import cli, load_run, machine, render, report, sweep, training
 from hw4lib.config import TD3Config
 from hw4lib.cli import main
 from tests.helpers import folder_bytes
@@ -23,6 +23,7 @@ def files_under(path):
     return sorted(p.relative_to(path) for p in Path(path).rglob("*"))
 
 
+@pytest.mark.slow
 def test_train_then_evaluate_through_python_dash_m(tmp_path):
     run_dir = tmp_path / "smoke"
     out = subprocess.run([sys.executable, "-m", "hw4lib", "train", "--algo", "ddpg", *SMALL, "--run-dir", str(run_dir)],
@@ -35,7 +36,6 @@ def test_train_then_evaluate_through_python_dash_m(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "deterministic return over 1 episode(s)" in out.stdout
     # by default the run's own evaluation start states and threads: the logged final evaluation, exactly
-    from hw4lib import load_run
 
     final = load_run(run_dir).evaluations["mean_return"][-1]
     assert f"episode(s): {final:.1f} ± 0.0" in out.stdout, (final, out.stdout)
@@ -100,6 +100,7 @@ def test_existing_run_refused_untouched_then_overwritten(tmp_path, capsys):
     assert "already holds a run" in err and err.count("\n") == 1
     assert folder_bytes(run_dir) == before
     assert main(["train", *SMALL, "--seed", "4", "--run-dir", str(run_dir), "--overwrite"]) == 0
+    assert load_run(run_dir).train_config.seed == 4
 
 
 def test_foreign_folder_is_never_used(tmp_path, capsys):
@@ -137,11 +138,11 @@ def two_seeds(tmp_path_factory) -> Path:
     return root
 
 
+@pytest.mark.slow
 def test_sweep_trains_each_seed_into_its_own_folder(two_seeds, tmp_path):
     root = tmp_path / "sweep"
     shutil.copytree(two_seeds, root)
     assert sorted(p.name for p in root.iterdir()) == ["seed0", "seed1"]
-    from hw4lib import load_run
 
     runs = [load_run(root / f"seed{s}") for s in (0, 1)]
     assert [r.train_config.seed for r in runs] == [0, 1]
@@ -152,6 +153,7 @@ def test_sweep_trains_each_seed_into_its_own_folder(two_seeds, tmp_path):
     assert (root / "seed0" / "episodes.csv").read_bytes() == before
 
 
+@pytest.mark.slow
 def test_sweep_names_the_seed_it_could_not_train_in_one_line_and_trains_the_others(two_seeds, tmp_path, capsys):
     root = tmp_path / "sweep"
     shutil.copytree(two_seeds, root)
@@ -184,18 +186,6 @@ def test_every_user_facing_error_is_one_line_and_exit_1_any_other_failure_keeps_
     monkeypatch.setitem(cli.COMMANDS, "summary", bug)
     with pytest.raises(RuntimeError, match="a bug"):
         main(["summary", "results"])
-
-
-def test_boolean_flag_switches_flushing_off_and_resume_extends(tmp_path):
-    import json
-
-    run_dir = tmp_path / "run"
-    assert main(["train", *SMALL, "--flush-denormals", "false", "--run-dir", str(run_dir)]) == 0
-    config = json.loads((run_dir / "config.json").read_text())["train"]
-    assert config["flush_denormals"] is False
-    assert main(["resume", str(run_dir), "--total-steps", str(config["total_steps"] + 200), "--no-progress"]) == 0
-    assert json.loads((run_dir / "config.json").read_text())["train"]["total_steps"] == config["total_steps"] + 200
-    assert (run_dir / "final.pt").exists()
 
 
 def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_path, capsys):
@@ -246,18 +236,23 @@ def test_summary_prints_the_table_and_each_ablation_then_writes_the_figure(tmp_p
     ({"avx512f", "avx512_bf16"}, "bfloat16", False),
     ({"avx512f", "amx_bf16", "amx_tile"}, "bfloat16", False),
     ({"avx2"}, "float32", False),                # float32 is never slowed
-], ids=["no-bf16-units", "avx512-bf16", "amx", "float32"])
-def test_bfloat16_on_a_cpu_without_bf16_units_warns_in_one_line(tmp_path, monkeypatch, capsys, flags, dtype, warned):
+    (None, "bfloat16", False),                   # no /proc/cpuinfo: nothing known, nothing said
+], ids=["no-bf16-units", "avx512-bf16", "amx", "float32", "unknown"])
+def test_bfloat16_is_warned_of_only_on_a_cpu_without_bf16_units(monkeypatch, flags, dtype, warned):
     monkeypatch.setattr(machine, "cpu_flags", lambda: flags)
-    assert main(["train", *SMALL, "--update-dtype", dtype, "--run-dir", str(tmp_path / "run")]) == 0
+    line = machine.bf16_warning(TD3Config(update_dtype=dtype), torch.device("cpu"))
+    assert (line is not None) == warned, line
+    if warned:
+        assert line.startswith("warning: update_dtype=bfloat16 on a CPU without bfloat16 matrix units")
+        assert "about 4x slower" in line and "amx_bf16 or avx512_bf16" in line
+
+
+def test_train_says_the_bfloat16_warning_once_on_such_a_cpu(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(machine, "cpu_flags", lambda: {"avx512f", "avx2"})
+    assert main(["train", *SMALL, "--update-dtype", "bfloat16", "--run-dir", str(tmp_path / "run")]) == 0
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if "bfloat16" in line]
-    if warned:
-        assert lines == [machine.bf16_warning(TD3Config(update_dtype="bfloat16"), torch.device("cpu"))], err
-        assert lines[0].startswith("warning: update_dtype=bfloat16 on a CPU without bfloat16 matrix units")
-        assert "about 4x slower" in lines[0] and "amx_bf16 or avx512_bf16" in lines[0]
-    else:
-        assert lines == [], err
+    assert lines == [machine.bf16_warning(TD3Config(update_dtype="bfloat16"), torch.device("cpu"))], err
 
 
 def test_cpu_flags_are_read_from_proc_cpuinfo():

@@ -18,6 +18,7 @@ SMALL = ["--env", "Pendulum-v1", "--total-steps", "400", "--learning-starts", "2
 BUG = "operands could not be broadcast together with shapes (256,1) (256,)"
 
 
+@pytest.mark.slow
 def test_a_value_error_from_inside_training_keeps_its_traceback(tmp_path):
     # a real process, as a user runs it: a broadcasting bug in the update must not read as bad input
     code = textwrap.dedent(f"""
@@ -114,17 +115,18 @@ def test_resume_has_a_flag_for_every_setting_training_resume_takes(capsys):
             assert "--" + name.replace("_", "-") in text, name
 
 
-def test_resume_flush_denormals_switches_it_for_the_rest_of_the_run(tmp_path):
+def test_flush_denormals_is_a_boolean_flag_of_train_and_resume_switches_it_for_the_rest_of_the_run(tmp_path):
     import json
 
     run_dir = tmp_path / "run"
-    assert main(["train", *SMALL, "--run-dir", str(run_dir)]) == 0
+    assert main(["train", *SMALL, "--flush-denormals", "false", "--run-dir", str(run_dir)]) == 0
     config = json.loads((run_dir / "config.json").read_text())["train"]
-    assert config["flush_denormals"] is True
-    assert main(["resume", str(run_dir), "--total-steps", "600", "--flush-denormals", "false", "--no-progress"]) == 0
-    assert json.loads((run_dir / "config.json").read_text())["train"]["flush_denormals"] is False
+    assert config["flush_denormals"] is False and config["total_steps"] == 400
+    assert main(["resume", str(run_dir), "--total-steps", "600", "--flush-denormals", "true", "--no-progress"]) == 0
+    config = json.loads((run_dir / "config.json").read_text())["train"]
+    assert config["flush_denormals"] is True and config["total_steps"] == 600 and (run_dir / "final.pt").exists()
     extended = json.loads((run_dir / "metadata.json").read_text())["extended"]
-    assert extended[-1]["flush_denormals"] is False and extended[-1]["from_step"] == 400
+    assert extended[-1]["flush_denormals"] is True and extended[-1]["from_step"] == 400
     with pytest.raises(SystemExit) as exit_info:  # argparse's own refusal, one line like every other
         main(["resume", str(run_dir), "--flush-denormals", "maybe"])
     assert exit_info.value.code == 2

@@ -8,7 +8,7 @@ every host sees, as on an NFS cluster; the driver runs on the scheduler's host. 
 ``ip`` those tests skip (fail under CI). "Identical" means every CSV column except ``wall_time``, against
 the same grid trained on the local backend (asked for at the end, so a test that skips trains none).
 Every process a test starts is ended by its PID, and every namespace, veth, bridge and mount removed,
-however the test ends. The faults and what to do about each: docs/cluster.md, "When the cluster fails".
+however the test ends. The faults and what to do about each: docs/netns_cluster.md, "When the cluster fails".
 """
 
 from __future__ import annotations
@@ -81,7 +81,7 @@ class Cluster:
         self.hosts = Hosts(["scheduler", "w0", "w1"])
         self.address = f"tcp://{self.hosts['scheduler'].address}:{PORT}"
         self.procs: dict[str, tuple[str, subprocess.Popen]] = {}  # by role: the host it runs on, the process
-        self.log = folder / "cluster.log"
+        self.log = folder / "netns_cluster.log"
 
     def start(self, role: str, host: str, argv: list, log: Path, **kwargs) -> subprocess.Popen:
         self.procs[role] = host, self.hosts.start(host, argv, log, **kwargs)
@@ -135,7 +135,7 @@ class Cluster:
 
 
 @pytest.fixture
-def cluster(tmp_path):
+def netns_cluster(tmp_path):
     if reason := why_not():
         unavailable(f"{reason}: no hosts of their own for the cluster tests", "iproute2 and runs the tests as root")
     try:
@@ -184,31 +184,31 @@ class TwoAtOnce(threading.Thread):
                     self.workers.add(new["worker"])
 
 
-def test_a_worker_host_cut_off_mid_run_never_trains_a_run_at_the_same_time_as_another(cluster, tmp_path, request):
+def test_a_worker_host_cut_off_mid_run_never_trains_a_run_at_the_same_time_as_another(netns_cluster, tmp_path, request):
     # the scheduler gives up on a worker that has not been heard from for 5 s (worker-ttl: checked every second,
     # at least 10 heartbeats of 0.5 s); with no queue on the scheduler (saturation inf) w0 is sent every run
     # at once, and goes on training them, one after another, while it is cut off
-    cluster.scheduler(DASK_DISTRIBUTED__SCHEDULER__WORKER_TTL="1s",
+    netns_cluster.scheduler(DASK_DISTRIBUTED__SCHEDULER__WORKER_TTL="1s",
                       DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION="inf")
-    w0, = cluster.workers("w0")
+    w0, = netns_cluster.workers("w0")
     out = tmp_path / "out"
-    driver = cluster.driver(write_grid(tmp_path, LONG_GRID), tmp_path / "driver.log")
+    driver = netns_cluster.driver(write_grid(tmp_path, LONG_GRID), tmp_path / "driver.log")
     wait_for(lambda: any(metadata(d)["step"] > 0 for d in begun(out)), 120, "w0's first checkpoint")
-    cluster.assert_own_listeners()
+    netns_cluster.assert_own_listeners()
     watch = TwoAtOnce(out)
     watch.start()
     try:
-        cluster.hosts.link("w0", up=False)
-        cluster.workers("w1")
-        w0_address = re.search(r"Register worker addr: (\S+) name: w0\b", cluster.log.read_text()).group(1)
-        wait_for(lambda: f"Remove worker addr: {w0_address} " in cluster.log.read_text(), 120,
+        netns_cluster.hosts.link("w0", up=False)
+        netns_cluster.workers("w1")
+        w0_address = re.search(r"Register worker addr: (\S+) name: w0\b", netns_cluster.log.read_text()).group(1)
+        wait_for(lambda: f"Remove worker addr: {w0_address} " in netns_cluster.log.read_text(), 120,
                  "the scheduler to give w0 up")
         unfinished = [d for d in run_dirs(out) if not runs.RunFolder(d).is_complete(LONG_TOTAL)]
-        cluster.assert_own_listeners()
+        netns_cluster.assert_own_listeners()
         # still cut off, w0 goes on with the runs it was sent, and w1 is given them too: the link comes back once
         # w1 has begun one (or, where w0 was on the last one, w1 found them all finished)
         wait_for(lambda: "w1" in watch.workers or driver.poll() is not None, 300, "w1 to begin a run")
-        cluster.hosts.link("w0", up=True)  # w0 hears it was given up: it ends the run it trains, then stops
+        netns_cluster.hosts.link("w0", up=True)  # w0 hears it was given up: it ends the run it trains, then stops
         assert driver.wait(timeout=300) == 0, (tmp_path / "driver.log").read_text()
         w0.wait(timeout=60)
     finally:
@@ -221,19 +221,19 @@ def test_a_worker_host_cut_off_mid_run_never_trains_a_run_at_the_same_time_as_an
 
 
 # ---- the scheduler lost -------------------------------------------------------------------------------------------
-def test_scheduler_killed_mid_sweep_then_the_same_command_finishes_every_run_trains_none_twice(cluster, tmp_path,
+def test_scheduler_killed_mid_sweep_then_the_same_command_finishes_every_run_trains_none_twice(netns_cluster, tmp_path,
                                                                                                  request):
-    scheduler = cluster.scheduler()
-    cluster.workers("w0", "w1")
+    scheduler = netns_cluster.scheduler()
+    netns_cluster.workers("w0", "w1")
     out = tmp_path / "out"
     grid = write_grid(tmp_path)
-    driver = cluster.driver(grid, tmp_path / "first.log")
+    driver = netns_cluster.driver(grid, tmp_path / "first.log")
     wait_for(lambda: any(runs.RunFolder(d).is_complete(TOTAL) for d in begun(out)), 120, "a first run to finish")
-    cluster.assert_own_listeners()
+    netns_cluster.assert_own_listeners()
     os.killpg(scheduler.pid, signal.SIGKILL)
     assert driver.wait(timeout=60) == 1
     said = (tmp_path / "first.log").read_text().splitlines()
-    assert said[-1:] == [f"error: lost the scheduler at {cluster.address}: run the same command again once a "
+    assert said[-1:] == [f"error: lost the scheduler at {netns_cluster.address}: run the same command again once a "
                          f"scheduler and its workers are up; finished runs are left as they are, the others continue "
                          f"from their last checkpoints"], said
     # before it, only runs the driver saw finish, each once, and each complete on disk
@@ -241,11 +241,11 @@ def test_scheduler_killed_mid_sweep_then_the_same_command_finishes_every_run_tra
                 if runs.RunFolder(d).is_complete(TOTAL)}
     assert len(set(said[:-1])) == len(said[:-1]) and set(said[:-1]) <= finished, said
     # its workers end the runs they train and stop (Dask's workers do not outlive their scheduler): new ones
-    cluster.scheduler()
-    cluster.workers("w0", "w1")
+    netns_cluster.scheduler()
+    netns_cluster.workers("w0", "w1")
     done = [d for d in begun(out) if runs.RunFolder(d).is_complete(TOTAL)]
     mtimes = {p: p.stat().st_mtime_ns for d in done for p in d.rglob("*")}
-    again = cluster.driver(grid, tmp_path / "again.log")
+    again = netns_cluster.driver(grid, tmp_path / "again.log")
     assert again.wait(timeout=300) == 0, (tmp_path / "again.log").read_text()
     assert {p: p.stat().st_mtime_ns for d in done for p in d.rglob("*")} == mtimes
     assert_trained_once(out)
@@ -253,14 +253,14 @@ def test_scheduler_killed_mid_sweep_then_the_same_command_finishes_every_run_tra
 
 
 # ---- the driver stopped -----------------------------------------------------------------------------------------
-def test_sigterm_to_the_driver_of_a_cluster_sweep_leaves_metadata_and_status_agreeing(cluster, tmp_path, capsys):
-    cluster.scheduler()
-    cluster.workers("w0", "w1")
+def test_sigterm_to_the_driver_of_a_cluster_sweep_leaves_metadata_and_status_agreeing(netns_cluster, tmp_path, capsys):
+    netns_cluster.scheduler()
+    netns_cluster.workers("w0", "w1")
     out = tmp_path / "out"
     grid = write_grid(tmp_path)
-    driver = cluster.driver(grid, tmp_path / "driver.log")
+    driver = netns_cluster.driver(grid, tmp_path / "driver.log")
     wait_for(lambda: sum(metadata(d)["step"] > 0 for d in begun(out)) == 2, 120, "two runs past a checkpoint")
-    cluster.assert_own_listeners()
+    netns_cluster.assert_own_listeners()
     driver.send_signal(signal.SIGTERM)  # the driver alone: its workers are on other hosts
     assert driver.wait(timeout=120) == 143, (tmp_path / "driver.log").read_text()
     lines = (tmp_path / "driver.log").read_text().splitlines()
@@ -355,6 +355,7 @@ def truncate(path: Path, keep: int) -> None:
         f.truncate(keep)
 
 
+@pytest.mark.slow
 def test_torn_checkpoints_and_csvs_are_recovered_or_refused_in_one_line_never_a_silent_restart(local_sweep,
                                                                                               tmp_path, capsys):
     grid = write_grid(tmp_path)

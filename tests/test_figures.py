@@ -49,15 +49,9 @@ def test_every_figure_the_notebooks_draw_shows_each_legend_label_once(executed_n
     assert not legend_probe.repeated(figures)
 
 
-def test_every_figure_summary_draws_shows_each_legend_label_once(tmp_path, monkeypatch, capsys):
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    from hw4lib import cli
-
-    log = tmp_path / "legends.jsonl"
-    monkeypatch.setattr(FigureCanvasBase, "print_figure", legend_probe.wrap(FigureCanvasBase.print_figure, log))
-    assert cli.main(["summary", "results", "--figure", str(tmp_path / "summary.png")]) == 0
-    figures = legend_probe.read(log)
+def test_every_figure_summary_draws_shows_each_legend_label_once(summary_results):
+    assert summary_results.code == 0
+    figures = summary_results.legends
     assert len(figures) == 2 and all(figures)  # the curves and the performance profile
     assert not legend_probe.repeated(figures)
 

@@ -50,6 +50,7 @@ def one_thread():
     torch.set_num_threads(threads)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("config", CONFIGS, ids=["ddpg", "td3"])
 def test_the_two_paths_start_alike_and_agree_after_1000_updates(config, one_thread):
     reference, manual = pair(config)

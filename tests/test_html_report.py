@@ -40,7 +40,6 @@ CHROMIUM_FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-
                   # nothing leaves the machine whatever the page asks: no name resolves, and any other
                   # address goes to a proxy on loopback where nothing listens (loopback itself is never proxied)
                   "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE 127.0.0.1", "--proxy-server=127.0.0.1:9")
-SCREENSHOTS = ROOT / "build"
 CDN_SCRIPT = "https://cdn.jsdelivr.net/npm/mathjax@2.7.9/MathJax.js"
 # Debian's fonts-mathjax (a dependency of libjs-mathjax) installs MathJax's fonts system-wide, and MathJax
 # prefers installed fonts to its web fonts; a reader's machine has none, so the browser is shown none, and
@@ -299,16 +298,15 @@ def test_page_from_disk_plays_videos_typesets_math_and_stays_offline(web_page, b
     # every video and MathJax's files come from the folder beside the page, by relative paths
     assert {v["src"] for v in check.videos} == {p.as_uri() for p in page.videos}
     assert any("/hw4_report_files/mathjax/" in u for u in check.requests)
-    # what a person sees: the first screen, and the TD3 video scrolled into view, paused on a frame
-    SCREENSHOTS.mkdir(exist_ok=True)
+    # what a person sees: the first screen, and the TD3 video scrolled into view, paused on a frame (beside the page)
     browser.execute_script("window.scrollTo(0, 0)")
-    browser.save_screenshot(str(SCREENSHOTS / "hw4_report_first_screen.png"))
+    browser.save_screenshot(str(page.html.parent / "hw4_report_first_screen.png"))
     browser.execute_async_script("""const done = arguments[arguments.length - 1];
         const v = [...document.querySelectorAll('video')].find(v => /td3-/.test(v.currentSrc));
         v.scrollIntoView({block: 'center'});
         v.addEventListener('seeked', () => setTimeout(done, 200), {once: true});
         v.currentTime = v.duration / 2;""")
-    browser.save_screenshot(str(SCREENSHOTS / "hw4_report_td3_video.png"))
+    browser.save_screenshot(str(page.html.parent / "hw4_report_td3_video.png"))
 
 
 def test_page_from_a_static_server(web_page, browser):

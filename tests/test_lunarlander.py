@@ -8,6 +8,8 @@ notebooks read, and the agent must have updated (the budget is past the warm-up)
 from __future__ import annotations
 
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -55,12 +57,13 @@ def test_td3_trains_and_evaluates_on_lunar_lander_continuous(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.notebook
 def test_td3_notebook_on_lunar_lander_trains_there_and_skips_the_video():
     """HW4_ENV is the notebooks' env parameter: Hopper's runs in results/ do not apply, so the notebook trains a
-    smoke run into build/notebook-runs/<env>/td3, shows its figures and tables, and says in one line that there
+    smoke run into <HW4_BUILD>/notebook-runs/<env>/td3, shows its figures and tables, and says in one line that there
     is no video (MuJoCo envs only)."""
     require_module("Box2D")  # requirements.txt pins the box2d extra
-    from tests.test_notebooks_hopper import NAMES, ROOT, execute, markdown, outputs, text
+    from tests.test_notebooks_hopper import NAMES, execute, markdown, outputs, text
 
     nb, _ = execute(NAMES["td3"], {"HW4_ENV": ENV_ID, "HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": None,
                                    "HW4_RESULTS": None})
@@ -68,10 +71,11 @@ def test_td3_notebook_on_lunar_lander_trains_there_and_skips_the_video():
     assert not [o for o in outs if o["output_type"] == "error"]
     out = text(nb)
     assert f"training TD3: 1 seed x 600 steps of {ENV_ID}" in out
-    assert f"| build/notebook-runs/{ENV_ID}/td3/seed0 | 0 | complete | 600/600 |" in markdown(nb)
+    runs = Path(os.environ["HW4_BUILD"]) / "notebook-runs" / ENV_ID  # this test's own (conftest.own_build)
+    assert f"| {runs / 'td3' / 'seed0'} | 0 | complete | 600/600 |" in markdown(nb)
     shown = text(nb, without="build-log")  # what the PDF shows; the build log says it again
     assert shown.count("no video") == 1 and f"no video: {ENV_ID} is not a MuJoCo env" in shown
     assert not [o for o in outs if "<video" in o.get("data", {}).get("text/html", "")]
     assert sum("image/png" in o.get("data", {}) for o in outs) >= 3  # training, evaluation, performance profile
-    run = load_run(ROOT / "build" / "notebook-runs" / ENV_ID / "td3" / "seed0")
+    run = load_run(runs / "td3" / "seed0")
     assert run.train_config.env_id == ENV_ID and run.evaluations["step"].tolist() == [150, 300, 450, 600]

@@ -18,6 +18,8 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
+from tests.conftest import SMOKE_SEEDS
+
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ROOT / "notebooks"
 NAMES = {"ddpg": "02_ddpg_hopper.ipynb", "td3": "03_td3_hopper.ipynb"}
@@ -103,21 +105,23 @@ def smoke(executed_notebooks) -> dict[str, tuple[nbformat.NotebookNode, float]]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", list(NAMES))
-def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(smoke, algo) -> None:
+def test_notebook_trains_a_smoke_run_and_shows_figures_table_and_video(executed_notebooks, smoke, algo) -> None:
     nb, _ = smoke[algo]
+    runs = executed_notebooks[0] / "notebook-runs"  # the session's build folder (HW4_BUILD)
     check_executed(nb, algo, intervals=2 if algo == "td3" else 1)  # TD3: DDPG's smoke run exists, so P(X > Y)
     out = text(nb)
-    assert f"training {algo.upper()}: 1 seed x {SMOKE_STEPS:,} steps" in out
-    # the run folder relative to the project
-    assert f"| build/notebook-runs/{algo}/seed0 | 0 | complete | {SMOKE_STEPS}/{SMOKE_STEPS} |" in markdown(nb)
-    if algo == "td3":  # both smoke runs exist: DDPG's is drawn and compared beside TD3's
-        assert "DDPG runs for the comparisons: 1 in build/notebook-runs/ddpg" in out
+    seeds = int(SMOKE_SEEDS.get(NAMES[algo], "1"))  # DDPG two (a sweep), TD3 one
+    assert f"training {algo.upper()}: {seeds} seed{'s' * (seeds > 1)} x {SMOKE_STEPS:,} steps" in out
+    for seed in range(seeds):  # every run folder, complete
+        assert f"| {runs / algo / f'seed{seed}'} | {seed} | complete | {SMOKE_STEPS}/{SMOKE_STEPS} |" in markdown(nb)
+    if algo == "td3":  # DDPG's smoke runs exist: they are drawn and compared beside TD3's
+        assert f"DDPG runs for the comparisons: 2 in {runs / 'ddpg'}" in out
 
 
 @pytest.mark.slow
-def test_td3_notebook_loads_results_without_training(smoke, tmp_path) -> None:
+def test_td3_notebook_loads_results_without_training(executed_notebooks, tmp_path) -> None:
     results = tmp_path / "results"
-    shutil.copytree(ROOT / "build" / "notebook-runs" / "td3", results / "td3")
+    shutil.copytree(executed_notebooks[0] / "notebook-runs" / "td3", results / "td3")
     # an ablation arm: the smoke run's files under a config with one field changed (the notebook only
     # reads folders, so this checks that it finds the arm, names the change and pairs the seeds)
     arm = results / "ablations" / "td3-online"

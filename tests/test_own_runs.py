@@ -2,7 +2,8 @@
 budget of their own, as ``make train`` runs it), then the PDF built from them (``report --runs``, as
 ``make report RUNS=DIR``). Every fact the Hopper sections state must be the shown runs' facts, never the
 committed reference runs': checked here at two settings, Hopper-v5 on a small budget with a warm-up,
-evaluation interval and seed count that are not the defaults, and a second env, Pendulum-v1."""
+evaluation interval and seed count that are not the defaults, and a second env, Pendulum-v1 (which truncates
+every episode: the notebooks say there is no critic bias to measure)."""
 
 from __future__ import annotations
 
@@ -12,11 +13,13 @@ import re
 import shutil
 from pathlib import Path
 
+import nbformat
 import pytest
 
 from hw4lib.cli import main
 from hw4lib.report import NOTEBOOKS, build_report
 from hw4lib.runs import cpu_model
+from tests.test_notebooks_hopper import text as notebook_text
 from tests.test_report import NEEDS_TEX, pdf_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,21 +96,24 @@ def check_pdf(text: str, root: Path, key: str) -> None:
 @NEEDS_TEX
 @pytest.mark.slow
 @pytest.mark.parametrize("key", list(SETTINGS))
-def test_the_pdf_built_from_own_runs_states_their_facts_not_the_reference_runs(tmp_path, monkeypatch,
-                                                                             executed_notebooks, key):
+def test_the_pdf_built_from_own_runs_states_their_facts_not_the_reference_runs(tmp_path, monkeypatch, notebook_01,
+                                                                             key):
     root = tmp_path / "my-runs"
     train_own(root, *SETTINGS[key])
     out = tmp_path / "build"
     # Problem 1 reads no runs: its notebook as the session executed it (conftest); 02 and 03 run on these runs
     first = NOTEBOOKS[0]
     (out / "executed").mkdir(parents=True)
-    shutil.copyfile(executed_notebooks[0] / "executed" / first, out / "executed" / first)
+    shutil.copyfile(notebook_01[0] / "executed" / first, out / "executed" / first)
     monkeypatch.delenv("HW4_TRAIN_STEPS", raising=False)
     result = build_report(out, tmp_path / "report.toml", execute=False, runs=root, progress=False)
     text = pdf_text(result.pdf)
     check_pdf(text, root, key)
     if key == "pendulum":  # two evaluations after the warm-up: the numbers are shown, and said to be too short
         assert squeeze("fewer than three evaluations after the warm-up: too short to tell anything") in squeeze(text)
+        for name in NOTEBOOKS[1:]:  # Pendulum truncates every episode at 200 steps: no return to set a bias against
+            said = notebook_text(nbformat.read(out / "executed" / name, as_version=4))
+            assert "no critic bias here: every episode of Pendulum-v1 measured was truncated" in said, name
     else:
         assert "too short to tell" not in text and "never updated" not in text
 

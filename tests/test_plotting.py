@@ -361,7 +361,7 @@ def test_notebook_load_or_train_loads_the_runs_of_its_env_and_says_when_they_are
     assert not trained
     # with it, the notebook trains that budget (the training is stubbed) and says why
     monkeypatch.setenv("HW4_TRAIN_STEPS", "20000")
-    monkeypatch.setattr("hw4lib.runs.load_run", lambda folder: next(r for r in found.runs))
+    monkeypatch.setattr(notebook, "load_run", lambda folder: next(r for r in found.runs))  # the stub wrote none
     notebook.load_or_train("td3", "Hopper-v5")
     out = capsys.readouterr().out
     assert "training TD3: 1 seed x 20,000 steps of Hopper-v5 (4,000 of warm-up)" in out

@@ -4,7 +4,6 @@ stop training."""
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -17,28 +16,7 @@ import torch
 
 from hw4lib import DDPGConfig, TrainConfig, load_agent, resume, train
 from hw4lib.runs import RunFolder, RunFolderError
-from tests.helpers import assert_same_run, deterministic_rows, folder_bytes, stop_group
-
-DRIVER = Path(__file__).with_name("kill_driver.py")
-
-
-def drive(run_dir, mode, *kill, env=None):
-    return subprocess.run([sys.executable, str(DRIVER), str(run_dir), mode, *map(str, kill)],
-                          capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
-
-
-def trained_straight(tmp_path_factory, name: str, env: dict | None = None) -> Path:
-    """A run of the driver trained without a stop: the reference a stopped and resumed run must equal."""
-    run_dir = tmp_path_factory.mktemp(name) / "run"
-    out = drive(run_dir, "train", env=env)
-    assert out.returncode == 0, out.stderr
-    return run_dir
-
-
-@pytest.fixture(scope="module")
-def straight(tmp_path_factory):
-    return trained_straight(tmp_path_factory, "straight")
-
+from tests.helpers import assert_same_run, deterministic_rows, drive, folder_bytes, stop_group, trained_straight
 
 KILLS = [
     ("episode-row", 1),       # before any checkpoint: resume starts over
@@ -49,6 +27,7 @@ KILLS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("point, n", KILLS, ids=[f"{p}-{n}" for p, n in KILLS])
 def test_sigkill_then_resume_equals_uninterrupted(tmp_path, straight, point, n):
     run_dir = tmp_path / "run"
@@ -72,6 +51,7 @@ def straight_ddpg_hopper(tmp_path_factory):
 
 @pytest.mark.parametrize("point, n", [("evaluation", 3), ("checkpoint-write", 2)],
                          ids=["evaluation-3", "checkpoint-write-2"])
+@pytest.mark.slow
 def test_sigkill_then_resume_equals_uninterrupted_for_ddpg_on_a_mujoco_env(tmp_path, straight_ddpg_hopper, point, n):
     """The kill-and-resume promise is the loop's and the checkpoint's, not TD3's or Pendulum's: DDPG on Hopper-v5
     (MuJoCo's simulator state restored by its seeded reset, episodes of every length) ends as the run never
@@ -101,6 +81,7 @@ def cli_resume(run_dir):
                           capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_ctrl_c_finishes_the_episode_checkpoints_and_resume_equals_uninterrupted(tmp_path, straight_sparse):
     run_dir = tmp_path / "run"
     out = drive(run_dir, "train", "sigint", 3, env=SPARSE)  # a real SIGINT at step 900
@@ -120,6 +101,7 @@ def test_ctrl_c_finishes_the_episode_checkpoints_and_resume_equals_uninterrupted
     assert_same_run(straight_sparse, run_dir)  # and an extra checkpoint changed no later number
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n, saved, resumed", [(3, 600, 600), (1, None, 0)], ids=["after-a-checkpoint", "before-any"])
 def test_a_second_ctrl_c_stops_at_once_and_says_what_resume_will_do(tmp_path, straight_sparse, n, saved, resumed):
     run_dir = tmp_path / "run"
@@ -139,6 +121,7 @@ def test_a_second_ctrl_c_stops_at_once_and_says_what_resume_will_do(tmp_path, st
     assert_same_run(straight_sparse, run_dir)
 
 
+@pytest.mark.slow
 def test_killed_twice_still_equal(tmp_path, straight):
     run_dir = tmp_path / "run"
     assert drive(run_dir, "train", "evaluation", 2).returncode == -9
@@ -272,14 +255,6 @@ def test_a_torn_last_csv_row_is_never_read(tmp_path):
     assert all(p.read_text().endswith("\n") for p in run_dir.glob("*.csv"))
 
 
-def test_resume_of_a_finished_run_changes_nothing(tmp_path):
-    run_dir = tmp_path / "run"
-    small(run_dir)
-    before = folder_bytes(run_dir)
-    resume(run_dir, progress=False)
-    assert folder_bytes(run_dir) == before
-
-
 def test_a_folder_being_trained_is_refused_to_a_second_trainer(tmp_path):
 
     run_dir = tmp_path / "run"
@@ -305,6 +280,7 @@ def _locked(run_dir) -> bool:
         return True
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["sigterm", "sigkill"])
 def test_killing_a_sweep_stops_its_workers(tmp_path, sig):
     # SIGTERM: the parent stops its workers on the way out; SIGKILL: the orphaned workers notice and stop

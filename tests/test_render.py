@@ -149,6 +149,7 @@ print(json.dumps({"backend": backend, "MUJOCO_GL": os.environ["MUJOCO_GL"], "len
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("gl", ["egl", "osmesa", None], ids=["egl", "osmesa", "unset"])
 def test_each_backend_renders_real_frames(gl, tmp_path):
     if gl is None:
@@ -249,6 +250,7 @@ def filmed(hopper_run, tmp_path_factory) -> tuple[dict, Path]:
     return last_json(run_child(FILM_CHILD, str(hopper_run), str(out))), out
 
 
+@pytest.mark.slow
 def test_render_run_writes_one_video_and_filmstrip_per_episode(filmed):
     info, out = filmed
     assert sorted(p.name for p in (out / "default").iterdir()) == [
@@ -306,6 +308,7 @@ def test_render_run_video_plays_in_real_time(filmed, which, every, fps):
         assert all(frame.std() > 20 for frame in decoded), "a blank frame"  # (64 px: too few for orange_pixels)
 
 
+@pytest.mark.slow
 def test_cli_render_end_to_end(hopper_run, tmp_path):
     need_a_backend()
     out = tmp_path / "clip" / "hopper.mp4"
@@ -375,6 +378,7 @@ def no_gl_libraries(tmp_path) -> dict:
     return {"LD_LIBRARY_PATH": str(fake)}
 
 
+@pytest.mark.slow
 def test_no_backend_gives_one_clear_line(no_gl_libraries):
     code = """
     import hw4lib.render as R
@@ -448,6 +452,7 @@ def test_backend_cannot_change_after_mujoco_is_imported():
     assert "before anything imports mujoco" in message
 
 
+@pytest.mark.slow
 def test_mujoco_imported_without_a_backend_is_explained():
     # What a notebook hits when it makes a Hopper env before rendering.
     code = """

@@ -5,7 +5,6 @@ Each test here failed on the code before the change it guards (the closing notes
 from __future__ import annotations
 
 import json
-import shutil
 from dataclasses import replace
 
 import pytest
@@ -15,13 +14,14 @@ from hw4lib import TD3Config, TrainConfig, analysis, grouping, protocol, runs, t
 from hw4lib.runs import RunFolder
 from tests.conftest import SMOKE_ENV
 from tests.helpers import assert_same_run
-from tests.test_reliability import drive, straight  # noqa: F401  (straight: the uninterrupted run, a fixture)
+from tests.helpers import drive
 
 SMALL = TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=150)
 SHORT = TrainConfig(env_id="Pendulum-v1", total_steps=600, eval_every=300, eval_episodes=1, checkpoint_every=200)
 
 
-def test_a_run_killed_between_its_closing_checkpoint_and_its_metadata_is_closed_by_resume(tmp_path, straight):  # noqa: F811
+@pytest.mark.slow
+def test_a_run_killed_between_its_closing_checkpoint_and_its_metadata_is_closed_by_resume(tmp_path, straight):
     run_dir = tmp_path / "run"
     out = drive(run_dir, "train", "close", 1)
     assert out.returncode == -9, (out.returncode, out.stderr)  # killed with the final checkpoint saved
@@ -34,6 +34,7 @@ def test_a_run_killed_between_its_closing_checkpoint_and_its_metadata_is_closed_
     assert_same_run(straight, run_dir)
 
 
+@pytest.mark.slow
 def test_a_sweep_closes_such_a_run_too(tmp_path):
     run_dir = tmp_path / "run"
     out = drive(run_dir, "train", "close", 1)
@@ -91,12 +92,13 @@ def _rows_without_name(table) -> list[str]:
     return [line.split(" | ", 1)[1] for line in str(table).splitlines() if line.startswith("| ") and " | " in line]
 
 
-def test_the_cli_summary_and_the_notebook_give_the_same_numbers_on_the_committed_results(capsys):
-    from hw4lib import analysis, cli, notebook, tables
+@pytest.mark.slow
+def test_the_cli_summary_and_the_notebook_give_the_same_numbers_on_the_committed_results(summary_results):
+    from hw4lib import analysis, notebook, tables
     from hw4lib.runs import load_runs
 
-    assert cli.main(["summary", "results", "--at-step", "300000", "--figure", "build/test-summary.png"]) == 0
-    printed = capsys.readouterr().out
+    assert summary_results.code == 0
+    printed = summary_results.out
     td3 = load_runs(protocol.ROOT / "results" / "td3")
     arms = notebook.arms(td3, protocol.ROOT / "results", at_step=300_000)  # notebook 03's appendix path
     assert [a.name for a in arms] == ["td3-256-256-lr3e-4", "td3-bf16", "td3-online"]
@@ -110,51 +112,20 @@ def test_the_cli_summary_and_the_notebook_give_the_same_numbers_on_the_committed
     assert "| td3 | 300,000 | 10 | 95% CI | 2012.6 [1306.7, 2770.3]" in printed  # the README's number
 
 
-def test_summary_writes_nothing_into_the_results_it_reads(tmp_path):
-    import subprocess
-    import sys
-
-    from hw4lib import notebook
-
-    before = subprocess.run(["git", "status", "--porcelain", "results"], cwd=protocol.ROOT, capture_output=True,
-                            text=True).stdout
-    out = subprocess.run([sys.executable, "-m", "hw4lib", "summary", "results"], cwd=protocol.ROOT,
-                         capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr
-    after = subprocess.run(["git", "status", "--porcelain", "results"], cwd=protocol.ROOT, capture_output=True,
-                           text=True).stdout
-    assert after == before, after
-    assert "figure: build/summary/results.png" in out.stdout
-
-
 # ---- the notebooks' own training path --------------------------------------------------
-def test_the_notebooks_train_several_seeds_when_asked():
-    from tests.test_notebooks_hopper import ROOT, execute, text
+def test_the_notebooks_train_several_seeds_when_asked(executed_notebooks):
+    from tests.test_notebooks_hopper import text
 
-    folders = [RunFolder(ROOT / "build" / "notebook-runs" / "ddpg" / f"seed{s}") for s in (0, 1)]
-    try:
-        nb, _ = execute("02_ddpg_hopper.ipynb", {"HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": "2",
-                                                "HW4_RESULTS": None, "HW4_ENV": None})
-        assert "training DDPG: 2 seeds x 600 steps" in text(nb)
-        assert all(f.is_complete(600) for f in folders)
-    finally:  # the other notebooks' comparisons read every seed there: leave the one-seed smoke layout
-        shutil.rmtree(folders[1].path, ignore_errors=True)
-
-
-@pytest.mark.parametrize("name", ["02_ddpg_hopper.ipynb", "03_td3_hopper.ipynb"])
-def test_the_notebooks_run_where_every_episode_is_truncated_early(name):
-    from tests.test_notebooks_hopper import execute, text
-
-    nb, _ = execute(name, {"HW4_ENV": "Pendulum-v1", "HW4_TRAIN_STEPS": "600", "HW4_TRAIN_SEEDS": None,
-                           "HW4_RESULTS": None})
-    assert "no critic bias here: every episode of Pendulum-v1 measured was truncated" in text(nb)
+    build, notebooks = executed_notebooks  # DDPG's smoke budget is two seeds (conftest.SMOKE_SEEDS)
+    assert "training DDPG: 2 seeds x 600 steps" in text(notebooks["02_ddpg_hopper.ipynb"][0])
+    assert all(RunFolder(build / "notebook-runs" / "ddpg" / f"seed{s}").is_complete(600) for s in (0, 1))
 
 
 def test_the_notebook_trains_the_configuration_its_section_reports(executed_notebooks):
     from tests.test_notebooks_hopper import ROOT, text
 
     nb = executed_notebooks[1]["03_td3_hopper.ipynb"][0]
-    fresh = RunFolder(ROOT / "build" / "notebook-runs" / "td3" / "seed0")
+    fresh = RunFolder(executed_notebooks[0] / "notebook-runs" / "td3" / "seed0")
     reported = RunFolder(ROOT / "results" / "td3" / "seed0")
     # the handout's exploring actor, as results/td3; the warm-up a fifth of the smoke budget (notebook.own_budget)
     smoke = int(SMOKE_ENV["HW4_TRAIN_STEPS"])
@@ -192,16 +163,15 @@ def test_each_exploring_actor_default_is_the_one_its_registered_rule_chose():
 
 
 def _peer_folders():
-    from hw4lib import notebook
-
     return sorted(p for p in (protocol.ROOT / "results" / "peers" / "sb3-td3").glob("seed*")
                   if RunFolder(p).started() and RunFolder(p).metadata().get("status") == "complete")
 
 
-def test_a_peer_folder_reads_through_summary_and_the_analysis_like_any_group(capsys):
+@pytest.mark.slow
+def test_a_peer_folder_reads_through_summary_and_the_analysis_like_any_group(summary_results):
     """Stable-Baselines3's TD3 (benchmarks/peer_sb3_td3.py) wrote these; nothing here needs SB3."""
     assert len(_peer_folders()) == 10, "results/peers/sb3-td3 must hold the ten committed complete peer runs"
-    from hw4lib import analysis, cli, notebook, tables
+    from hw4lib import analysis, tables
     from hw4lib.envs import make_env
     from hw4lib.rollout import evaluate, evaluation_seeds, numerics
 
@@ -213,8 +183,8 @@ def test_a_peer_folder_reads_through_summary_and_the_analysis_like_any_group(cap
     assert config["arguments"]["policy_kwargs"] == {"net_arch": [400, 300]} and config["arguments"]["tau"] == 0.005
     (estimate,) = analysis.interval_estimates({"sb3-td3": peer}, step=300_000)  # runs still going: left out
     assert estimate.n == len(_peer_folders())
-    assert cli.main(["summary", "results", "--versus", "td3-online:sb3-td3", "--figure", "build/test-peer.png"]) == 0
-    out = capsys.readouterr().out
+    assert summary_results.code == 0
+    out = summary_results.out
     assert "### sb3-td3 (" in out and "| td3-online over sb3-td3 |" in out
     assert str(tables.interval_table([estimate])).count("| sb3-td3 |") == 1
     # its final.pt is SB3's actor in our layout: our episode runner gives back the recorded last evaluation

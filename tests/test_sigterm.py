@@ -122,20 +122,21 @@ def stopped_by_sigterm(proc: subprocess.Popen, err: Path, run_dir: Path) -> int:
 
 
 @pytest.fixture(scope="module")
-def straight(tmp_path_factory) -> Path:
+def tiny_straight(tmp_path_factory) -> Path:
     """The run of TINY never stopped (trained here: a sweep's runs equal in-process ones, test_sweep.py)."""
     run_dir = tmp_path_factory.mktemp("straight") / "run"
     train(*TINY_CONFIGS, run_dir, progress=False)
     return run_dir
 
 
+@pytest.mark.slow
 def test_sigterm_to_train_and_to_resume_stops_with_a_checkpoint_and_resume_equals_the_straight_run(tmp_path,
-                                                                                                   straight):
+                                                                                                   tiny_straight):
     run_dir = tmp_path / "run"
     with started(tmp_path / "train", "train", *TINY, "--run-dir", run_dir) as proc:
         sigterm_mid_run(proc, [run_dir])  # past the first checkpoint (400)
         first = stopped_by_sigterm(proc, tmp_path / "train.err", run_dir)
-    assert json.loads((run_dir / "config.json").read_text()) == json.loads((straight / "config.json").read_text())
+    assert json.loads((run_dir / "config.json").read_text()) == json.loads((tiny_straight / "config.json").read_text())
     with started(tmp_path / "resume", "resume", run_dir, "--no-progress") as proc:  # SIGTERM to resume too
         sigterm_mid_run(proc, [run_dir], past=first)  # an episode of the resumed stretch behind it
         second = stopped_by_sigterm(proc, tmp_path / "resume.err", run_dir)
@@ -143,9 +144,10 @@ def test_sigterm_to_train_and_to_resume_stops_with_a_checkpoint_and_resume_equal
     out = hw4lib("resume", run_dir, "--no-progress")
     assert out.returncode == 0 and out.stderr == "", out.stderr  # from the stop's checkpoint, nothing to say
     assert [r["from_step"] for r in metadata(run_dir)["ran_on"]] == [0, first, second]
-    assert_same_run(straight, run_dir)  # CSVs and final weights, bit for bit
+    assert_same_run(tiny_straight, run_dir)  # CSVs and final weights, bit for bit
 
 
+@pytest.mark.slow
 def test_a_second_sigterm_stops_at_once_and_says_what_resume_will_do(tmp_path):
     run_dir = tmp_path / "run"
     out = subprocess.run([sys.executable, str(DRIVER), str(run_dir), "train", "sigterm-twice", "1"],
@@ -158,6 +160,7 @@ def test_a_second_sigterm_stops_at_once_and_says_what_resume_will_do(tmp_path):
     assert len(deterministic_rows(run_dir / "episodes.csv")) == 1
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("point, at, stop", [("sigterm-episode", 200, 200), ("sigterm-progress", 200, 400)])
 def test_a_sigterm_at_an_episodes_end_is_told_and_the_checkpoint_says_stopped(tmp_path, point, at, stop):
     """The two moments a signal can fall between the loop's looks at it: in an episode's last step (the stop is
@@ -193,6 +196,7 @@ overrides = { hidden_sizes = [16], batch_size = 16, learning_starts = 200 }
 """
 
 
+@pytest.mark.slow
 def test_sigterm_to_a_local_sweep_stops_each_run_with_a_checkpoint_and_status_agrees(tmp_path, capsys):
     grid = tmp_path / "grid.toml"
     grid.write_text(SWEEP)

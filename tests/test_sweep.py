@@ -139,6 +139,7 @@ def test_missing_sweep_file_and_unknown_cell(tmp_path, capsys):
     assert written(tmp_path) == ["grid.toml"] and folder_bytes(tmp_path) == before
 
 
+@pytest.mark.slow
 def test_dead_scheduler_address_is_reported_in_one_line(tmp_path, capsys):
     with socket.socket() as s:  # a port on loopback where nothing listens
         s.bind(("127.0.0.1", 0))
@@ -170,6 +171,7 @@ def test_local_sweep_trains_the_grid_keeps_it_and_reports_status(local_sweep, ca
     assert {p: p.stat().st_mtime_ns for p in local_sweep.rglob("*")} == before
 
 
+@pytest.mark.slow
 def test_sweep_runs_are_identical_to_train_alone(local_sweep, tmp_path):
     from hw4lib import TD3Config, TrainConfig, train
 
@@ -180,6 +182,7 @@ def test_sweep_runs_are_identical_to_train_alone(local_sweep, tmp_path):
         assert_same_run(tmp_path / f"seed{seed}", local_sweep / "td3" / f"seed{seed}")
 
 
+@pytest.mark.slow
 def test_a_folder_held_by_another_process_is_waited_for_in_one_line(tmp_path, capsys):
     path = write_grid(tmp_path, GRID.replace("seeds = [0, 1]", "seeds = [0]"))
     held, release = threading.Event(), threading.Event()
@@ -212,6 +215,7 @@ def test_a_worker_that_cannot_see_the_results_root_fails_naming_the_path(tmp_pat
     assert written(tmp_path) == ["grid.toml"] and folder_bytes(tmp_path) == before
 
 
+@pytest.mark.slow
 def test_driver_killed_then_the_same_command_finishes_untouched_and_identical(local_sweep, tmp_path):
     path = write_grid(tmp_path)
     out = tmp_path / "out"
@@ -277,6 +281,7 @@ def test_every_listener_of_the_cluster_is_on_loopback(cluster):
     assert not any(elsewhere.values()), f"listening beyond 127.0.0.1: {elsewhere}"
 
 
+@pytest.mark.slow
 def test_the_local_backend_listens_on_loopback_only():
     import psutil
 
@@ -288,6 +293,7 @@ def test_the_local_backend_listens_on_loopback_only():
     assert [f"{host}:{port} (pid {pid})" for pid, host, port in found if host != "127.0.0.1"] == []
 
 
+@pytest.mark.slow
 def test_real_cluster_finishes_the_sweep_after_a_worker_is_killed(cluster, local_sweep, tmp_path):
     import psutil
 

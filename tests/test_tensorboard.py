@@ -14,8 +14,7 @@ from hw4lib import DDPGConfig, TrainConfig, train
 from hw4lib.cli import main
 from hw4lib.runs import RunFolder, load_run
 from tests import helpers
-from tests.helpers import assert_same_run
-from tests.test_reliability import drive
+from tests.helpers import assert_same_run, drive
 
 TAGS = {"train/episode_return", "train/episode_length", "time/steps_per_second", "eval/mean_return",
         "eval/std_return", "update/critic_loss", "update/actor_loss", "update/mean_q"}
@@ -44,6 +43,7 @@ def f32(values) -> list[float]:
     return [float(np.float32(v)) for v in values]
 
 
+@pytest.mark.slow
 def test_killed_after_its_first_checkpoint_and_resumed_every_scalar_equals_the_csvs_at_its_step_and_none_is_twice(
         tmp_path):
     event_reader()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from hw4lib import DDPGConfig, TD3Config, TrainConfig, load_agent, load_run, resume, train
+from hw4lib import DDPGConfig, TD3Config, TrainConfig, load_agent, resume, train
 import hw4lib.training as train_module
 from hw4lib.runs import EPISODE_COLUMNS, EVALUATION_COLUMNS
 from tests.helpers import assert_same_run, deterministic_rows, final_weights
@@ -16,6 +16,7 @@ from tests.helpers import assert_same_run, deterministic_rows, final_weights
 TINY = dict(hidden_sizes=(32, 32), batch_size=32)
 
 
+@pytest.mark.slow
 def test_truncation_bootstraps_to_infinite_horizon_value(tmp_path):
     # never terminates, reward 1, truncated after 5 steps: Q(s0) must reach 1/(1-γ) = 10,
     # not the truncated sum 4.1 (nor 3.6, what treating truncation as terminal converges to)
@@ -58,6 +59,7 @@ def small_run(tmp_path, name, seed=0, total=900, algo=TD3Config, path="auto", ma
                              checkpoint_every=250), tmp_path / name, progress=False, **kw)
 
 
+@pytest.mark.slow
 def test_same_seed_same_run_different_seed_different_run(tmp_path):
     small_run(tmp_path, "a")
     small_run(tmp_path, "b")
@@ -70,6 +72,7 @@ def test_same_seed_same_run_different_seed_different_run(tmp_path):
 
 
 # the manual path on each products' route, whichever one 'auto' takes on this CPU
+@pytest.mark.slow
 @pytest.mark.parametrize("path, matmul", [("manual", "blas"), ("manual", "onednn"), ("autograd", "auto")])
 @pytest.mark.parametrize("algo", [DDPGConfig, TD3Config])
 def test_resume_after_stop_equals_straight_run(tmp_path, monkeypatch, algo, path, matmul):
@@ -93,18 +96,7 @@ def test_resume_after_stop_equals_straight_run(tmp_path, monkeypatch, algo, path
     assert_same_run(tmp_path / "straight", tmp_path / "stopped")
 
 
-def test_existing_run_is_not_overwritten_without_permission(tmp_path):
-    from hw4lib.runs import RunFolderError
-
-    small_run(tmp_path, "a", total=300)
-    before = (tmp_path / "a" / "episodes.csv").read_bytes()
-    with pytest.raises(RunFolderError, match="already holds a run"):
-        small_run(tmp_path, "a", total=300, seed=3)
-    assert (tmp_path / "a" / "episodes.csv").read_bytes() == before
-    small_run(tmp_path, "a", total=300, seed=3, overwrite=True)
-    assert load_run(tmp_path / "a").train_config.seed == 3
-
-
+@pytest.mark.slow
 def test_td3_learns_pendulum(tmp_path):
     # random play scores about -1200; a learned swing-up about -150 to -250. Seed 0 swung up by 7k steps with
     # the target actor exploring and by 9k with the online one (TD3's default); 12k leaves a margin for other CPUs
@@ -124,6 +116,7 @@ def long_run(tmp_path_factory):
 
 # Pendulum's episodes are 200 steps: 900 ends mid-episode (extended from the checkpoint before it), 600 at an
 # episode end (extended from its closing checkpoint, whose env RNG is the one before the next episode's reset)
+@pytest.mark.slow
 @pytest.mark.parametrize("short, killed_at_once", [(900, False), (900, True), (600, False)])
 def test_extending_a_finished_run_equals_a_longer_run(tmp_path, monkeypatch, long_run, short, killed_at_once):
     small_run(tmp_path, "short", total=short)
