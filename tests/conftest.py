@@ -25,6 +25,27 @@ def pytest_collection_modifyitems(items):
                 item.add_marker(mark)
 
 
+# the test files that read the session's smoke notebooks (``executed_notebooks``): one unit of work for
+# pytest-xdist, so that one worker executes them (each worker that ran one of these files would execute them again)
+SMOKE_NOTEBOOK_FILES = {"test_figures.py", "test_html_report.py", "test_notebooks_hopper.py", "test_report.py",
+                        "test_seams.py"}
+
+
+@pytest.hookimpl(optionalhook=True)  # pytest-xdist's hook: without xdist, never called
+def pytest_xdist_make_scheduler(config, log):
+    """`--dist loadfile` (each file's tests in one worker, one after another), with SMOKE_NOTEBOOK_FILES one unit."""
+    if config.getoption("dist") != "loadfile":
+        return None
+    from xdist.scheduler import LoadFileScheduling
+
+    class Scheduling(LoadFileScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            path = super()._split_scope(nodeid)
+            return "the smoke notebooks' files" if Path(path).name in SMOKE_NOTEBOOK_FILES else path
+
+    return Scheduling(config, log)
+
+
 def pytest_runtest_setup(item):
     """``@pytest.mark.needs("xelatex", ...)``: the commands a test needs, through the one guard (skipped here,
     failed under CI, which installs them)."""

@@ -19,9 +19,8 @@ def _rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
-def test_notebook_01_executes_with_figures_and_proofs(executed_notebooks) -> None:
-    _, notebooks = executed_notebooks  # executed once per session in conftest; a failing check raises there
-    nb, _ = notebooks[NOTEBOOK.name]
+def test_notebook_01_executes_with_figures_and_proofs(notebook_01) -> None:
+    _, nb, _ = notebook_01  # executed once per session in conftest; a failing check raises there
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])]
     assert not [o for o in outputs if o.output_type == "error"]
     n_png = sum("image/png" in o.get("data", {}) for o in outputs)

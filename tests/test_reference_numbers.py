@@ -174,7 +174,7 @@ def check_per_seed_table(rows: dict[str, list[str]], group: str) -> None:
     for row, pick in (("mean", np.mean), ("± std", lambda v: np.std(v, ddof=1))):
         final, best, train, goal, wall = rows[row]
         where = f"{group} {row}"
-        value = {key: float(pick([v[key] for v in seeds])) for key in seeds[0]}
+        value = {key: float(pick([v[key] for v in seeds])) for key in ("final", "best", "best_step", "train", "wall")}
         check(final, value["final"], where=where)
         check(best, value["best"], value["best_step"], where=where)
         check(train, value["train"], where=where)

@@ -140,7 +140,8 @@ def test_missing_sweep_file_and_unknown_cell(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_dead_scheduler_address_is_reported_in_one_line(tmp_path, capsys):
+def test_dead_scheduler_address_is_reported_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(sweep, "CONNECT_TIMEOUT_S", 1)  # not the 10 s a real address is given
     with socket.socket() as s:  # a port on loopback where nothing listens
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -149,7 +150,7 @@ def test_dead_scheduler_address_is_reported_in_one_line(tmp_path, capsys):
     before = folder_bytes(tmp_path)
     assert main(["sweep", str(path), "--backend", "dask", "--scheduler", dead]) == 2
     err = capsys.readouterr().err
-    assert f"no Dask scheduler answered at tcp://127.0.0.1:{port}" in err and err.count("\n") == 1
+    assert f"no Dask scheduler answered at tcp://127.0.0.1:{port} within 1 s" in err and err.count("\n") == 1
     assert written(tmp_path) == ["grid.toml"] and folder_bytes(tmp_path) == before
 
 
