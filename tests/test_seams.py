@@ -13,8 +13,7 @@ import torch
 from hw4lib import TD3Config, TrainConfig, analysis, grouping, protocol, runs, train, training
 from hw4lib.runs import RunFolder
 from tests.conftest import SMOKE_ENV
-from tests.helpers import assert_same_run
-from tests.helpers import drive
+from tests.helpers import assert_same_run, drive
 
 SMALL = TD3Config(hidden_sizes=(16, 16), batch_size=16, learning_starts=150)
 SHORT = TrainConfig(env_id="Pendulum-v1", total_steps=600, eval_every=300, eval_episodes=1, checkpoint_every=200)
