@@ -36,7 +36,6 @@ def test_train_then_evaluate_through_python_dash_m(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "deterministic return over 1 episode(s)" in out.stdout
     # by default the run's own evaluation start states and threads: the logged final evaluation, exactly
-
     final = load_run(run_dir).evaluations["mean_return"][-1]
     assert f"episode(s): {final:.1f} ± 0.0" in out.stdout, (final, out.stdout)
 
@@ -143,7 +142,6 @@ def test_sweep_trains_each_seed_into_its_own_folder(two_seeds, tmp_path):
     root = tmp_path / "sweep"
     shutil.copytree(two_seeds, root)
     assert sorted(p.name for p in root.iterdir()) == ["seed0", "seed1"]
-
     runs = [load_run(root / f"seed{s}") for s in (0, 1)]
     assert [r.train_config.seed for r in runs] == [0, 1]
     assert all(r.metadata["status"] == "complete" for r in runs)
