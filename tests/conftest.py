@@ -8,7 +8,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # `tests.fake_envs:...` env ids import from the repo root
     sys.path.insert(0, str(ROOT))
 
-from tests.helpers import environment, require_tools  # noqa: E402
+from tests.helpers import environment, execute_notebook, require_tools  # noqa: E402
 
 
 # the fixtures that execute notebooks, make hosts of their own or mount a disk, and drive a browser: a test that
@@ -115,19 +115,6 @@ def legend_log(tmp_path_factory):
     return log, startup_dir(folder, log)
 
 
-def _execute(name: str, out_dir: Path, environ: dict) -> tuple:
-    """``name`` executed headless into ``out_dir``/executed with ``environ`` (the kernel inherits it), and its
-    seconds."""
-    import time
-
-    from hw4lib.report import execute_notebook
-
-    start = time.perf_counter()
-    with environment(environ):
-        nb = execute_notebook(ROOT / "notebooks" / name, out_dir / "executed" / name)
-    return nb, time.perf_counter() - start
-
-
 @pytest.fixture(scope="session")
 def notebook_01(tmp_path_factory, legend_log):
     """Problem 1's notebook executed once, headless (it reads no runs, so every build shares it): (its build dir,
@@ -135,7 +122,7 @@ def notebook_01(tmp_path_factory, legend_log):
     from hw4lib.report import NOTEBOOKS
 
     out_dir = tmp_path_factory.mktemp("notebook-01")
-    return (out_dir, *_execute(NOTEBOOKS[0], out_dir, {**legend_log[1], "HW4_BUILD": str(out_dir)}))
+    return (out_dir, *execute_notebook(NOTEBOOKS[0], out_dir, {**legend_log[1], "HW4_BUILD": str(out_dir)}))
 
 
 @pytest.fixture(scope="session")
@@ -153,8 +140,8 @@ def executed_notebooks(tmp_path_factory, legend_log, notebook_01):
     shutil.copyfile(notebook_01[0] / "executed" / NOTEBOOKS[0], out_dir / "executed" / NOTEBOOKS[0])
     notebooks = {NOTEBOOKS[0]: notebook_01[1:]}
     for name in NOTEBOOKS[1:]:
-        notebooks[name] = _execute(name, out_dir, {**SMOKE_ENV, **legend_log[1], "HW4_BUILD": str(out_dir),
-                                                   "HW4_TRAIN_SEEDS": SMOKE_SEEDS.get(name)})
+        environ = {**SMOKE_ENV, **legend_log[1], "HW4_BUILD": str(out_dir), "HW4_TRAIN_SEEDS": SMOKE_SEEDS.get(name)}
+        notebooks[name] = execute_notebook(name, out_dir, environ)
     return out_dir, notebooks
 
 
@@ -170,7 +157,8 @@ def reference_notebooks(tmp_path_factory):
     from hw4lib.report import NOTEBOOKS
 
     out_dir = tmp_path_factory.mktemp("reference-build")
-    return {name: _execute(name, out_dir, {**REFERENCE_ENV, "HW4_BUILD": str(out_dir)})[0] for name in NOTEBOOKS[1:]}
+    environ = {**REFERENCE_ENV, "HW4_BUILD": str(out_dir)}
+    return {name: execute_notebook(name, out_dir, environ)[0] for name in NOTEBOOKS[1:]}
 
 
 class SummaryRun(NamedTuple):

@@ -67,10 +67,11 @@ def dask_worker_command(dask: Path, address: str, name: str, host: str = "127.0.
 KILL_DRIVER = Path(__file__).with_name("kill_driver.py")
 
 
-def drive(run_dir: Path, mode: str, *kill, env: Mapping[str, str] | None = None) -> subprocess.CompletedProcess:
+def drive(run_dir: Path, mode: str, *kill, env: Mapping[str, str] | None = None,
+          timeout: float = 300) -> subprocess.CompletedProcess:
     """``tests/kill_driver.py RUN_DIR train|resume [KILL_POINT N]`` in a process of its own, ``env`` added."""
     return subprocess.run([sys.executable, str(KILL_DRIVER), str(run_dir), mode, *map(str, kill)],
-                          capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
+                          capture_output=True, text=True, timeout=timeout, env={**os.environ, **(env or {})})
 
 
 def trained_straight(tmp_path_factory, name: str, env: Mapping[str, str] | None = None) -> Path:
@@ -107,6 +108,20 @@ def assert_same_run(a: Path, b: Path) -> None:
     wa, wb = final_weights(a), final_weights(b)
     for part in ("actor", "critic"):
         assert all(torch.equal(wa[part][k], wb[part][k]) for k in wa[part]), part
+
+
+# ---- notebooks ------------------------------------------------------------------------
+def execute_notebook(name: str, out_dir: Path, environ: Mapping[str, str | None], timeout: int = 1800) -> tuple:
+    """notebooks/``name`` executed headless (``hw4lib.report.execute_notebook``, as the report runs it) into
+    ``out_dir``/executed, with ``environ`` set for its kernel (None: unset): (notebook, seconds)."""
+    import time
+
+    from hw4lib.report import execute_notebook as execute
+
+    start = time.perf_counter()
+    with environment(environ):
+        nb = execute(Path(__file__).resolve().parents[1] / "notebooks" / name, out_dir / "executed" / name, timeout)
+    return nb, time.perf_counter() - start
 
 
 # ---- what CI installs ------------------------------------------------------------------

@@ -10,35 +10,24 @@ notebook must load them and train nothing.
 from __future__ import annotations
 
 import json
+import os
 import shutil
-import time
 from pathlib import Path
 
 import nbformat
 import pytest
-from nbclient import NotebookClient
 
 from tests.conftest import SMOKE_SEEDS
+from tests.helpers import execute_notebook
 
 ROOT = Path(__file__).resolve().parents[1]
-NOTEBOOKS = ROOT / "notebooks"
 NAMES = {"ddpg": "02_ddpg_hopper.ipynb", "td3": "03_td3_hopper.ipynb"}
 SMOKE_STEPS = 600  # conftest.SMOKE_ENV
 
 
 def execute(name: str, env: dict[str, str | None]) -> tuple[nbformat.NotebookNode, float]:
-    nb = nbformat.read(NOTEBOOKS / name, as_version=4)
-    with pytest.MonkeyPatch.context() as mp:  # the kernel inherits this process's environment
-        for key, value in env.items():
-            if value is None:
-                mp.delenv(key, raising=False)
-            else:
-                mp.setenv(key, value)
-        mp.delenv("MPLBACKEND", raising=False)  # keep ipykernel's inline backend: figures become outputs
-        start = time.perf_counter()
-        NotebookClient(nb, timeout=600, kernel_name="python3",
-                       resources={"metadata": {"path": str(NOTEBOOKS)}}).execute()
-    return nb, time.perf_counter() - start
+    """``name`` executed with ``env`` for its kernel, into the build folder of the test (or fixture) running it."""
+    return execute_notebook(name, Path(os.environ["HW4_BUILD"]), env, timeout=600)
 
 
 def outputs(nb: nbformat.NotebookNode, tag: str | None = None, *, without: str | None = None) -> list[dict]:

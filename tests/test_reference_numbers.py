@@ -9,6 +9,7 @@ its last digit, a "k" read as thousands, "min" and "h" as wall time)."""
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import re
 from pathlib import Path
@@ -40,6 +41,7 @@ def seed_folders(group: str) -> list[Path]:
                   key=lambda p: int(p.name[4:]))
 
 
+@functools.cache  # every table and sentence reads the same rows: each run's CSVs are read once per step
 def per_seed(folder: Path, step: int | None = STEP) -> dict[str, float | None]:
     """One run's row of the results table, as it stood at ``step`` (None: at its end)."""
     evaluations, episodes = _rows(folder / "evaluations.csv"), _rows(folder / "episodes.csv")
@@ -189,7 +191,7 @@ def check_prose(text: str, group: str, name: str) -> None:
     mean_ci = interval((final,), np.mean)
     sentence = next(line for line in text.splitlines() if line.startswith(f"At {STEP:,} steps {name}'s final"))
     head = sentence[:sentence.index(" over ")]
-    (point, low, high) = with_interval(final, iqm)
+    point, low, high = with_interval(final, iqm)
     check(head[len(f"At {STEP:,} steps {name}'s final evaluation is"):], final.mean(), final.std(ddof=1), 95,
           *mean_ci, point, 95, low, high, where=f"{name}'s results sentence")
     ends = int((final >= GOAL).sum())

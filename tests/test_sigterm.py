@@ -23,10 +23,9 @@ from hw4lib.cli import _render_line, main
 from hw4lib.errors import PROG
 from hw4lib.rollout import evaluation_seeds
 from hw4lib.runs import RunFolder
-from tests.helpers import assert_same_run, deterministic_rows, folder_bytes, stop_group
+from tests.helpers import assert_same_run, deterministic_rows, drive, folder_bytes, stop_group
 
 ROOT = Path(__file__).resolve().parents[1]
-DRIVER = Path(__file__).with_name("kill_driver.py")
 # a few seconds of training; Pendulum's episodes are 200 steps: periodic checkpoints at 400, 800 and 1200, so
 # a stop at 600 or 1000 writes one of its own
 TINY = ["--env", "Pendulum-v1", "--total-steps", "1600", "--learning-starts", "200", "--eval-every", "400",
@@ -150,8 +149,7 @@ def test_sigterm_to_train_and_to_resume_stops_with_a_checkpoint_and_resume_equal
 @pytest.mark.slow
 def test_a_second_sigterm_stops_at_once_and_says_what_resume_will_do(tmp_path):
     run_dir = tmp_path / "run"
-    out = subprocess.run([sys.executable, str(DRIVER), str(run_dir), "train", "sigterm-twice", "1"],
-                         capture_output=True, text=True, timeout=120)  # two SIGTERMs at step 300, mid-episode 2
+    out = drive(run_dir, "train", "sigterm-twice", 1, timeout=120)  # two SIGTERMs at step 300, mid-episode 2
     assert out.returncode == 143, (out.returncode, out.stderr)
     assert out.stderr.splitlines() == [
         f"stopped at once at step 300; the steps since the checkpoint at step 200 are lost; continue with: "
@@ -167,8 +165,7 @@ def test_a_sigterm_at_an_episodes_end_is_told_and_the_checkpoint_says_stopped(tm
     at that episode's end, and still told), and inside a periodic checkpoint's writes (that checkpoint says
     "running": the stop is at the next episode end, with a checkpoint of its own that says "stopped")."""
     run_dir = tmp_path / "run"
-    out = subprocess.run([sys.executable, str(DRIVER), str(run_dir), "train", point, "1"], capture_output=True,
-                         text=True, timeout=120)
+    out = drive(run_dir, "train", point, 1, timeout=120)
     assert out.returncode == 143, (out.returncode, out.stderr)
     episode = stop // 200
     assert out.stderr.splitlines() == [
