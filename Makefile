@@ -27,7 +27,7 @@ help:
 	@echo "                  RUNS (default runs/); STEPS (300000), SEEDS (\"0 1 2 3 4\"), WORKERS (2); resumable;"
 	@echo "                  LEARNING_STARTS (10000) and EVAL_EVERY (5000) for a small budget"
 	@echo "make bench        the benchmarks docs/ quote that need only requirements.txt, with the docs' arguments:"
-	@echo "                  bench_routes, bench_update_breakdown, bench_sweep, bench_render, bench_subnormal"
+	@echo "                  bench_routes, bench_update_breakdown, bench_start, bench_sweep, bench_render, bench_subnormal"
 	@echo "                  (when CHECKPOINT, default results/td3/seed2, holds a checkpoint.pt) and"
 	@echo "                  render_before_after.sh RENDER_BEFORE (8a80e4a); results in benchmarks/results/"
 	@echo "                  (tens of minutes; the render ones need the GL packages of make system-deps)"
@@ -89,6 +89,7 @@ bench: $(STAMP)
 	taskset -c 0 $(PY) benchmarks/bench_routes.py --hidden 256 256 --profile
 	taskset -c 0 $(PY) benchmarks/bench_routes.py --hidden 400 300
 	$(PY) benchmarks/bench_update_breakdown.py
+	taskset -c 0 $(PY) benchmarks/bench_start.py
 	$(PY) benchmarks/bench_sweep.py
 	$(PY) benchmarks/bench_render.py
 	bash benchmarks/render_before_after.sh $(RENDER_BEFORE)

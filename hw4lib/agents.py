@@ -20,6 +20,8 @@ The agent never touches files, envs or progress bars; ``train`` owns those.
 
 from __future__ import annotations
 
+import inspect
+
 import numpy as np
 import torch
 
@@ -30,6 +32,22 @@ from .envs import ActionScaler, EnvSpec
 from .errors import UsageError
 from .machine import resolve_route
 from .networks import Actor, Critic, frozen_copy, soft_update
+
+
+class Adam(torch.optim.Adam):
+    """torch's Adam without its torch.compile wrappers. Optimizer's step, zero_grad, state_dict,
+    load_state_dict and add_param_group import torch._dynamo on their first call (about 1 s at the start of
+    every train, resume and sweep worker) for graph breaks that eager execution never takes. Here they are the
+    same functions unwrapped, step under no_grad as its wrapper runs it: the same update, bit for bit."""
+    add_param_group = inspect.unwrap(torch.optim.Optimizer.add_param_group)
+    zero_grad = inspect.unwrap(torch.optim.Optimizer.zero_grad)
+    state_dict = inspect.unwrap(torch.optim.Optimizer.state_dict)
+    load_state_dict = inspect.unwrap(torch.optim.Optimizer.load_state_dict)
+    _step = inspect.unwrap(torch.optim.Adam.step)
+
+    @torch.no_grad()
+    def step(self, closure=None):
+        return self._step(closure)
 
 
 class DDPG:
@@ -62,8 +80,8 @@ class DDPG:
         actor_params, critic_params, actor_target_params, critic_target_params = (
             [handgrad.flatten_(net)] if self.manual else list(net.parameters()) for net in nets)
         self._soft_pairs = ((critic_target_params, critic_params), (actor_target_params, actor_params))
-        self.actor_opt = torch.optim.Adam(actor_params, lr=config.actor_lr, fused=True)     # λ
-        self.critic_opt = torch.optim.Adam(critic_params, lr=config.critic_lr, fused=True)  # η
+        self.actor_opt = Adam(actor_params, lr=config.actor_lr, fused=True)     # λ
+        self.critic_opt = Adam(critic_params, lr=config.critic_lr, fused=True)  # η
         self.rng = np.random.default_rng(seed)                       # exploration noise N(0, σ²I)
         self.generator = torch.Generator(self.device).manual_seed(seed + 1)  # target smoothing noise (TD3)
         self.updates = 0                                             # critic updates so far: t in "t mod n"

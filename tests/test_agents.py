@@ -1,13 +1,15 @@
 """The update rules of handout Algorithms 1 and 2, on hand-made batches."""
 
 import copy
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import torch
 from torch import nn
 
-from hw4lib import DDPGConfig, TD3Config, make_agent
+from hw4lib import DDPGConfig, TD3Config, agents, make_agent
 from hw4lib.buffer import Batch
 from hw4lib.envs import EnvSpec
 
@@ -186,3 +188,39 @@ def test_state_dict_round_trip_gives_identical_updates():
     for s in range(3, 8):
         assert a.update(batch(seed=s)) == b.update(batch(seed=s))
     assert same(params(a.actor), params(b.actor)) and same(params(a.critic_target), params(b.critic_target))
+
+
+@pytest.mark.parametrize("update_path", ["manual", "autograd"])
+def test_hw4libs_adam_updates_bit_for_bit_as_torchs(update_path):
+    """agents.Adam (torch's, its torch.compile wrappers taken off) against torch.optim.Adam, through zero_grad,
+    step and a state_dict round trip."""
+    config = TD3Config(hidden_sizes=(8,), update_path=update_path)
+    ours, theirs = make_agent(SPEC, config, seed=0), make_agent(SPEC, config, seed=0)
+    for name in ("actor_opt", "critic_opt"):
+        opt = getattr(theirs, name)
+        setattr(theirs, name, torch.optim.Adam(opt.param_groups[0]["params"], lr=opt.defaults["lr"], fused=True))
+    assert type(ours.actor_opt) is agents.Adam and type(theirs.actor_opt) is torch.optim.Adam
+    for s in range(4):
+        assert ours.update(batch(seed=s)) == theirs.update(batch(seed=s))
+    again = make_agent(SPEC, config, seed=5)
+    again.load_state_dict(copy.deepcopy(ours.state_dict()))
+    assert str(ours.state_dict()["critic_opt"]) == str(theirs.state_dict()["critic_opt"])
+    for s in range(4, 8):
+        assert again.update(batch(seed=s)) == theirs.update(batch(seed=s))
+    for net in ("actor", "critic", "actor_target", "critic_target"):
+        assert same(params(getattr(again, net)), params(getattr(theirs, net))), net
+
+
+@pytest.mark.slow
+def test_a_training_process_never_imports_torch_dynamo(tmp_path):
+    """torch's optimizer wrappers import torch._dynamo (about 1 s) on first use; a train and its resume (its
+    checkpoints saved and loaded) start without it."""
+    code = ("import sys; from hw4lib import TrainConfig, TD3Config, train, resume\n"
+            f"train(TD3Config(hidden_sizes=(8,), batch_size=8, learning_starts=20, update_path='autograd'),"
+            f" TrainConfig(env_id='Pendulum-v1', total_steps=60, eval_every=30, eval_episodes=1,"
+            f" checkpoint_every=30), {str(tmp_path / 'run')!r}, progress=False)\n"
+            f"resume({str(tmp_path / 'run')!r}, total_steps=90, progress=False)\n"
+            "print(sorted(m for m in sys.modules if m.startswith('torch._dynamo')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "[]"
