@@ -92,7 +92,8 @@ def main(argv: list[str] | None = None) -> None:
     print("| optimizer | start to first update, s (median) | imports torch._dynamo | one TD3 update, µs |")
     print("|---|---|---|---|")
     for name, row in rows.items():
-        print(f"| {name} | {row['start_s_median']:.2f} | {row['imports_torch_dynamo']} | {row['update_us_median']:.0f} |")
+        print(f"| {name} | {row['start_s_median']:.2f} | {row['imports_torch_dynamo']} "
+              f"| {row['update_us_median']:.0f} |")
     record.write(args.out, __file__, {"args": vars(args) | {"out": str(args.out)}, "optimizers": rows})
 
 
