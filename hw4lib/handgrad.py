@@ -121,14 +121,15 @@ class ManualCritic(Critic):
     def forward(self, obs: torch.Tensor, action: torch.Tensor, critics: slice = slice(None),
                 activations: list[list[torch.Tensor]] | None = None) -> torch.Tensor:
         x = torch.cat([obs, action], dim=-1)
+        weights, biases = list(self.weights), list(self.biases)  # a ParameterList's slice is a new module
         q = []
         for k in range(self.num_critics)[critics]:
             h, kept = x, []
-            for w, b in zip(self.weights[:-1], self.biases[:-1]):
+            for w, b in zip(weights[:-1], biases[:-1]):
                 kept.append(h)
                 h = _linear(h, w[k].t(), b[k, 0], True, self.onednn)
             kept.append(h)
-            q.append(torch.addmv(self.biases[-1][k, 0], h, self.weights[-1][k, :, 0]))
+            q.append(torch.addmv(biases[-1][k, 0], h, weights[-1][k, :, 0]))
             if activations is not None:
                 activations.append(kept)
         return torch.stack(q)
@@ -141,18 +142,19 @@ def critic_backward(critic: ManualCritic, activations: list[list[torch.Tensor]],
     their ``.grad`` (unless ``weight_grads`` is False); returns, per critic, dL/d(input[:, input_columns])
     when ``input_columns`` is given. ``activations``: from ``ManualCritic.forward(..., activations=...)``."""
     found = []
+    weights, biases = list(critic.weights), list(critic.biases)  # looked up once: each index is a getattr
     for k, kept in enumerate(activations):
-        w_out = critic.weights[-1][k, :, 0]
+        w_out = weights[-1][k, :, 0]
         if weight_grads:
-            torch.mv(kept[-1].t(), dq[k], out=critic.weights[-1].grad[k, :, 0])
-            torch.sum(dq[k], dim=0, keepdim=True, out=critic.biases[-1].grad[k, 0])
+            torch.mv(kept[-1].t(), dq[k], out=weights[-1].grad[k, :, 0])
+            torch.sum(dq[k], dim=0, keepdim=True, out=biases[-1].grad[k, 0])
         grad = torch.outer(dq[k], w_out)                     # dL/dh = dq ⊗ w
         for layer in range(len(kept) - 2, -1, -1):           # the hidden layers, last to first
             dz = _relu_backward(grad, kept[layer + 1])       # kept[layer + 1]: this layer's output
-            weight = critic.weights[layer][k].t()            # (out, in), contiguous (see flatten_)
+            weight = weights[layer][k].t()                   # (out, in), contiguous (see flatten_)
             if weight_grads:
-                _mm(dz.t(), kept[layer], critic.onednn, out=critic.weights[layer].grad[k].t())  # dL/dW = dzᵀ h
-                torch.sum(dz, dim=0, keepdim=True, out=critic.biases[layer].grad[k])
+                _mm(dz.t(), kept[layer], critic.onednn, out=weights[layer].grad[k].t())  # dL/dW = dzᵀ h
+                torch.sum(dz, dim=0, keepdim=True, out=biases[layer].grad[k])
             if layer > 0:
                 grad = _mm(dz, weight, critic.onednn)        # dL/dh = dz W
             elif input_columns is not None:  # the first layer's input is data, or (s, μ(s)): only μ's columns
