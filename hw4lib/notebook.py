@@ -334,7 +334,6 @@ def collapse(runs: list, table: analysis.ResultsTable) -> None:
     """The critics' bias per seed, and which seeds ended below half of their best evaluation."""
     from IPython.display import display
 
-
     measured = value_bias(runs)
     display(value_bias_table(measured))
     if not any(r.states for r in measured):
