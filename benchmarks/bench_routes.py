@@ -1,8 +1,9 @@
 """The update alone, on its three ways of computing (manual path on oneDNN, manual on torch's BLAS,
 autograd), in one process, in alternating blocks of 30 updates on the same batches: ms per update.
-Prints a markdown table with the CPU model and writes benchmarks/results/routes-<hidden>.json.
+Prints a markdown table with the CPU model and writes benchmarks/results/routes-<hidden>.json
+(routes-<hidden>-batch<B>.json for a batch other than 256).
 
-    taskset -c 0 .venv/bin/python benchmarks/bench_routes.py --hidden 256 256 [--profile] [--quick]
+    taskset -c 0 .venv/bin/python benchmarks/bench_routes.py --hidden 256 256 [--batch 256] [--profile] [--quick]
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ SPEC = EnvSpec("none", obs_dim=11, act_dim=3, action_low=(-1.0,) * 3, action_hig
 def parse(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--hidden", type=int, nargs="+", default=[256, 256])
+    parser.add_argument("--batch", type=int, default=256, help="minibatch size M (default 256)")
     parser.add_argument("--blocks", type=int, default=8, help="alternating blocks of 30 updates each (the first "
                         "is warm-up)")
     parser.add_argument("--profile", action="store_true",
@@ -37,22 +39,24 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=None,
                         help="JSON file (default: benchmarks/results/routes-<hidden>.json)")
     args = parser.parse_args(argv)
-    args.out = args.out or record.RESULTS / f"routes-{'-'.join(map(str, args.hidden))}.json"
+    batch = "" if args.batch == 256 else f"-batch{args.batch}"
+    args.out = args.out or record.RESULTS / f"routes-{'-'.join(map(str, args.hidden))}{batch}.json"
     return args
 
 
-def batches(n: int) -> list:
-    """``n`` batches of 256 from a buffer of 3,000 random transitions (Hopper's sizes)."""
+def batches(n: int, size: int) -> list:
+    """``n`` batches of ``size`` from a buffer of 3,000 random transitions (Hopper's sizes)."""
     buffer, rng = ReplayBuffer(11, 3, 100_000, seed=0), np.random.default_rng(0)
     for _ in range(3000):
         buffer.add(rng.standard_normal(11), rng.uniform(-1, 1, 3), rng.standard_normal(), rng.standard_normal(11),
                    False)
-    return [buffer.sample(256) for _ in range(n)]
+    return [buffer.sample(size) for _ in range(n)]
 
 
 def measure(hidden: tuple[int, ...], blocks: int, batch_list: list) -> dict[str, list[float]]:
     """ms per update of each route, one value per block; the routes alternate block by block."""
-    agents = {name: make_agent(SPEC, TD3Config(hidden_sizes=hidden, batch_size=256, **kw), seed=0)
+    size = len(batch_list[0].reward)
+    agents = {name: make_agent(SPEC, TD3Config(hidden_sizes=hidden, batch_size=size, **kw), seed=0)
               for name, kw in ROUTES.items()}
     times: dict[str, list[float]] = {name: [] for name in agents}
     for _ in range(blocks):
@@ -68,7 +72,7 @@ def profile_table(hidden: tuple[int, ...], batch_list: list) -> tuple[str, str]:
     """torch.profiler's operator table over the batches and 10 more, on the route 'auto' takes here."""
     from torch.profiler import profile
 
-    agent = make_agent(SPEC, TD3Config(hidden_sizes=hidden, batch_size=256), seed=0)
+    agent = make_agent(SPEC, TD3Config(hidden_sizes=hidden, batch_size=len(batch_list[0].reward)), seed=0)
     for batch in batch_list:
         agent.update(batch)
     with profile() as prof:
@@ -82,14 +86,14 @@ def main(argv: list[str] | None = None) -> None:
     args = parse(argv)
     torch.set_num_threads(1)
     hidden = tuple(args.hidden)
-    batch_list = batches(3 if args.quick else 30)
+    batch_list = batches(3 if args.quick else 30, args.batch)
     times = measure(hidden, 2 if args.quick else args.blocks, batch_list)
     median = {name: statistics.median(t[1:]) for name, t in times.items()}
-    print(f"CPU: {record.cpu()['model']}; TD3 {'-'.join(map(str, hidden))}, batch 256, one thread\n")
+    print(f"CPU: {record.cpu()['model']}; TD3 {'-'.join(map(str, hidden))}, batch {args.batch}, one thread\n")
     print("| route | ms per update (median of blocks 2..) |\n|---|---|")
     for name, ms in median.items():
         print(f"| {name} | {ms:.2f} |")
-    found = {"hidden_sizes": hidden, "batch_size": 256, "threads": 1, "updates_per_block": len(batch_list),
+    found = {"hidden_sizes": hidden, "batch_size": args.batch, "threads": 1, "updates_per_block": len(batch_list),
              "ms_per_update_blocks": times, "ms_per_update_median": median}
     if args.profile:
         route, table = profile_table(hidden, batch_list)
