@@ -87,7 +87,8 @@ class DDPGConfig:
     matmul: Literal["auto", "blas", "onednn"] = field(default="auto", compare=False, metadata={"help": (
         "the manual path's matrix products: 'blas' (torch's BLAS, MKL on x86), 'onednn' (oneDNN's float32 "
         "kernels, CPU only); 'auto': onednn where it was measured to pay (AMD Zen 5, where MKL leaves half of "
-        "AVX-512 unused: docs/speed.md), else blas; the autograd path always blas. Equal to float32 rounding")})
+        "AVX-512 unused, and hidden layers 128 wide or more: docs/speed.md), else blas; the autograd path always "
+        "blas. Equal to float32 rounding")})
 
     def __post_init__(self) -> None:
         _check(isinstance(self.gamma, (int, float)) and 0.0 <= self.gamma < 1.0,

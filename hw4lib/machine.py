@@ -62,11 +62,17 @@ def onednn_pays() -> bool:
         and "avx512f" in (cpu_flags() or set())
 
 
+# oneDNN's fixed cost per product (about 20 µs) outweighs its faster kernels on narrow layers: on Zen 5 a TD3
+# update on BLAS took 0.51 ms against 0.97 at 16-16 (batch 16) and 1.16 against 1.54 at 64-64, on oneDNN 1.93
+# against 2.19 at 128-128 and 4.78 against 6.91 at 256-256 (batch 256; bench_routes, 2026-12-24, docs/speed.md)
+ONEDNN_MIN_WIDTH = 128
+
+
 def resolve_route(config: DDPGConfig, device_type: str = "cpu") -> DDPGConfig:
     """``config`` with its "auto" route taken on this machine: the hand-derived update for float32 (autograd for
-    bfloat16), its products on oneDNN where that pays (``onednn_pays``) on the CPU, else torch's BLAS; the
-    autograd path always multiplies on BLAS. A config that names its route keeps it (a run continues on the
-    route its config.json records)."""
+    bfloat16), its products on oneDNN where that pays (``onednn_pays``, on the CPU, every hidden layer at least
+    ONEDNN_MIN_WIDTH wide), else torch's BLAS; the autograd path always multiplies on BLAS. A config that names
+    its route keeps it (a run continues on the route its config.json records)."""
     path = config.update_path
     if path == "auto":
         path = "manual" if config.update_dtype == "float32" else "autograd"
@@ -74,7 +80,8 @@ def resolve_route(config: DDPGConfig, device_type: str = "cpu") -> DDPGConfig:
     if path == "autograd":
         matmul = "blas"  # nn.Linear's products
     elif matmul == "auto":
-        matmul = "onednn" if device_type == "cpu" and onednn_pays() else "blas"
+        wide = min(config.hidden_sizes) >= ONEDNN_MIN_WIDTH
+        matmul = "onednn" if device_type == "cpu" and wide and onednn_pays() else "blas"
     return replace(config, update_path=path, matmul=matmul)
 
 

@@ -168,6 +168,10 @@ def test_the_products_route_is_resolved_by_the_machine_and_the_manual_paths_only
         assert resolve_route(TD3Config(), "cuda").matmul == "blas"  # oneDNN's kernels are CPU ones
         assert resolve_route(TD3Config(update_path="autograd")).matmul == "blas"
         assert resolve_route(TD3Config(update_dtype="bfloat16")).matmul == "blas"
+        # narrow layers stay on BLAS (oneDNN's cost per product outweighs its kernels there); a named route holds
+        assert resolve_route(TD3Config(hidden_sizes=(400, 127))).matmul == "blas"
+        assert resolve_route(TD3Config(hidden_sizes=(128, 128))).matmul == route
+        assert resolve_route(TD3Config(hidden_sizes=(16, 16), matmul="onednn")).matmul == "onednn"
     assert TD3Config(matmul="onednn") == TD3Config(matmul="blas")  # how, not what
     assert from_dict(TD3Config, to_dict(TD3Config(matmul="onednn"))).matmul == "onednn"
     assert resolve_route(TD3Config(update_path="autograd", matmul="onednn")).matmul == "blas"  # nn.Linear's
