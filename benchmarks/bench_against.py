@@ -20,14 +20,13 @@ import subprocess
 import sys
 import tarfile
 import tempfile
-import time
 from pathlib import Path
 
 import torch
 
 import record  # (this folder is on sys.path: the script's own)
 import hw4lib
-from bench_train import HOPPER, RESULTS, agent_config, filled_buffer
+from bench_train import HOPPER, RESULTS, agent_config, in_turns
 
 OUT = RESULTS.with_name("against.json")
 CASES = [(algo, hidden) for algo in ("td3", "ddpg") for hidden in ((256, 256), (16, 16))]
@@ -53,18 +52,11 @@ def turn_by_turn(packages: dict, updates: int, algo: str, hidden: tuple[int, int
     # each package's own config class: make_agent tells TD3 from DDPG by it
     agents = {name: pkg.make_agent(HOPPER, getattr(pkg, type(config).__name__)(**dataclasses.asdict(config)), seed=0)
               for name, pkg in packages.items()}
-    buffer, seconds = filled_buffer(), dict.fromkeys(packages, 0.0)
-    for i in range(updates + 100):
-        batch = buffer.sample(batch_size)
-        for name in list(agents)[::(-1) ** i]:  # which goes first alternates
-            t = time.perf_counter()
-            agents[name].update(batch)
-            if i >= 100:
-                seconds[name] += time.perf_counter() - t
+    timed = in_turns(agents, batch_size, updates, warmup=100)
     first, second = agents.values()
     same = all(torch.equal(p, q) for net in NETS
                for p, q in zip(getattr(first, net).parameters(), getattr(second, net).parameters()))
-    return {**{name: s / updates * 1e6 for name, s in seconds.items()}, "same_parameters": same}
+    return {**timed, "same_parameters": same}
 
 
 def main(argv: list[str] | None = None) -> None:

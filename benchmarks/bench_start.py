@@ -18,13 +18,12 @@ import json
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import torch
 
 import record  # (this folder is on sys.path: the script's own)
-from bench_train import BATCH, HOPPER, RESULTS, agent_config, filled_buffer
+from bench_train import BATCH, HOPPER, RESULTS, agent_config, in_turns
 from hw4lib import agents, make_agent
 
 OUT = RESULTS.with_name("start.json")
@@ -52,25 +51,14 @@ def first_update(name: str) -> dict:
 
 
 def per_update_us(updates: int) -> dict[str, float]:
-    """One update's mean time with each optimizer, the agents taking turns update by update on the same batch
-    (which goes first alternates): this VM's speed drifts by a third within seconds, and rounds of whole
-    seconds per agent differed by as much between two agents with the same optimizer."""
-    buffer = filled_buffer()
-    agents_by = {}
+    """One update's mean time with each optimizer (``bench_train.in_turns``, after 200 untimed turns)."""
+    agents = {}
     for name, cls in OPTIMIZERS.items():
         agent = make_agent(HOPPER, agent_config("td3"), seed=0)
         agent.actor_opt = cls(agent.actor_opt.param_groups[0]["params"], lr=agent.config.actor_lr, fused=True)
         agent.critic_opt = cls(agent.critic_opt.param_groups[0]["params"], lr=agent.config.critic_lr, fused=True)
-        agents_by[name] = agent
-    seconds = dict.fromkeys(OPTIMIZERS, 0.0)
-    for i in range(updates + 200):  # the first 200 warm up
-        batch = buffer.sample(BATCH)
-        for name in list(agents_by)[::(-1) ** i]:
-            t = time.perf_counter()
-            agents_by[name].update(batch)
-            if i >= 200:
-                seconds[name] += time.perf_counter() - t
-    return {name: s / updates * 1e6 for name, s in seconds.items()}
+        agents[name] = agent
+    return in_turns(agents, BATCH, updates, warmup=200)
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -126,6 +126,21 @@ def filled_buffer(n: int = 50_000) -> ReplayBuffer:
     return buffer
 
 
+def in_turns(agents: dict, batch_size: int, updates: int, warmup: int) -> dict[str, float]:
+    """µs per update of each agent, the agents taking turns update by update on the same batches (which goes
+    first alternates), the first ``warmup`` turns not timed: this VM's speed drifts by a third within seconds,
+    so timings of whole seconds one agent after another differed as much between two agents alike."""
+    buffer, seconds = filled_buffer(), dict.fromkeys(agents, 0.0)
+    for i in range(warmup + updates):
+        batch = buffer.sample(batch_size)
+        for name in list(agents)[::(-1) ** i]:
+            t = time.perf_counter()
+            agents[name].update(batch)
+            if i >= warmup:
+                seconds[name] += time.perf_counter() - t
+    return {name: s / updates * 1e6 for name, s in seconds.items()}
+
+
 def update_throughput(rounds: int, seconds: float) -> dict:
     """updates/s (median over rounds) of ours per case, keyed "algo/threads" (float32) and
     "algo/1/bf16", and TD3 at the shipped 400-300 network ("td3-400-300/1", "td3-400-300/1/bf16");
